@@ -9,6 +9,7 @@ import numpy as np
 
 from .integrate import Simulation
 from .qp import SOLVERS, solver_by_name
+from .qp.solver import SolveResult, SolveStatus
 from .scene import settled_pile
 
 
@@ -27,11 +28,14 @@ class _NoSolve:
     keeps its velocities (the pile stays as built), the QP is built but not solved."""
 
     name = "none"
+    cones = ("polyhedral", "exact")
 
     def solve(self, qp, warm_x, warm_impulse):
-        from .qp.osqp_solver import SolveResult
-        return SolveResult(warm_x, np.zeros(qp.n_rows), 0, 0.0, 0.0, "not solved", True,
-                           False)
+        return SolveResult(x=warm_x, impulse=np.zeros(qp.n_rows), iterations=0,
+                           status=SolveStatus.SOLVED, detail="not solved (timing only)")
+
+    def reset(self):
+        pass
 
 
 def _warm_up(dim, solver_name, cone="polyhedral"):
@@ -84,7 +88,7 @@ def step_benchmark(dim: int = 3, n: int = 1000, steps: int = 5, settle_steps: in
         ms_solve=median_ms("seconds_solve"), ms_integrate=median_ms("seconds_integrate"),
         ms_neighbor_plus_assembly=median_ms("seconds_neighbor") + median_ms("seconds_assembly"),
         iterations=int(np.median([s.iterations for s in hist])),
-        solver_residual=float(np.median([s.dual_residual for s in hist])),
+        solver_residual=float(np.median([s.residual for s in hist])),
         solver_setups=int(sum(s.solver_setup for s in hist)),
         all_solved=bool(all(s.solved for s in hist)),
         settle_seconds=settle_seconds,

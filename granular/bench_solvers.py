@@ -97,24 +97,6 @@ def accuracy_scenes(size: str = "default"):
 
 
 # ---- one run ------------------------------------------------------------------------------
-class _Measured:
-    """Wraps a solver: the same natural-map residual (qp.dual_solver.contact_residuals,
-    relative to the contact velocity scale) recorded for every solver's answer."""
-
-    def __init__(self, inner):
-        self.inner = inner
-        self.name = inner.name
-        self.cones = getattr(inner, "cones", ("polyhedral",))
-        self.residuals = []
-
-    def solve(self, qp, warm_x, warm_impulse):
-        from .qp import contact_residuals
-        result = self.inner.solve(qp, warm_x, warm_impulse)
-        if qp.n_rows:
-            self.residuals.append(contact_residuals(qp, result.x, result.impulse)["relative"])
-        return result
-
-
 def _observables(sim, intruder, small):
     model, state = sim.model, sim.state
     dim = model.dim
@@ -136,7 +118,7 @@ def simulate(scene, h, duration, solver_name, cone, facets, tolerance, sample_ev
     """Runs one configuration; returns a dict of per-sample arrays and costs."""
     from .bench import _make_solver
     model, state = scene.build()
-    solver = _Measured(_make_solver(solver_name, tolerance))
+    solver = _make_solver(solver_name, tolerance)
     sim = Simulation(model, state, step_size=h, cone_facets=facets, solver=solver, cone=cone)
     intruder = int(np.argmax(model.radius))
     small = np.flatnonzero(np.arange(model.body_count) != intruder)
@@ -154,11 +136,13 @@ def simulate(scene, h, duration, solver_name, cone, facets, tolerance, sample_ev
         seconds = time.perf_counter() - start
     _, _, packing = _observables(sim, intruder, small)
     history = sim.history
+    # every solver's answer measured the same way (qp/solver.py: the relative natural map)
+    residuals = [s.residual for s in history if s.rows]
     return dict(height=np.array(heights), energy=np.array(energies), packing=packing,
                 seconds=seconds, solve_seconds=float(sum(s.seconds_solve for s in history)),
                 iterations=float(np.mean([s.iterations for s in history])),
-                residual=float(np.median(solver.residuals)) if solver.residuals else 0.0,
-                residual_max=float(np.max(solver.residuals)) if solver.residuals else 0.0,
+                residual=float(np.median(residuals)) if residuals else 0.0,
+                residual_max=float(np.max(residuals)) if residuals else 0.0,
                 unsolved=int(sum(not s.solved for s in history)), steps=steps,
                 intruder_radius=float(model.radius[intruder]))
 

@@ -151,7 +151,7 @@ def plot_snapshots(trajectory: Trajectory, path: Path, count: int = 4) -> Path:
 
 
 def plot_steps(trajectory: Trajectory, path: Path) -> Path | None:
-    columns = [k for k in ("contacts", "iterations", "primal_residual", "seconds_solve")
+    columns = [k for k in ("contacts", "iterations", "residual", "seconds_solve")
                if k in trajectory.steps]
     columns += [k for k in trajectory.steps if k not in columns and k not in ("step", "t", "time", "solved", "solver_setup")]
     columns = columns[:4]

@@ -12,8 +12,11 @@ class Capture:
     def __init__(self, inner):
         self.inner = inner
         self.name = inner.name
-        self.cones = getattr(inner, "cones", ("polyhedral",))
+        self.cones = inner.cones
         self.qp = None
+
+    def reset(self):
+        self.inner.reset()
 
     def solve(self, qp, warm_x, warm_impulse):
         self.qp = copy.deepcopy(qp)

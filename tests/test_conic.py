@@ -6,6 +6,7 @@ import pytest
 import granular
 from granular import OSQPSettings, OSQPSolver, Simulation
 from granular.qp import ClarabelSolver, DualSolver, QPAssembler, contact_residuals
+from granular.qp.solver import SolveStatus
 from solver_helpers import captured_qp, objective
 
 
@@ -51,7 +52,7 @@ def test_polyhedral_rows_are_facets_of_the_exact_block(dim):
 def test_clarabel_exact_cone_is_feasible_and_optimal(dim):
     qp, warm_x, warm_impulse, _ = captured_qp(dim, cone="exact")
     result = ClarabelSolver(tolerance=1e-10).solve(qp, warm_x, warm_impulse)
-    assert result.solved and result.status == "Solved"
+    assert result.solved and result.status is SolveStatus.SOLVED
     check = contact_residuals(qp, result.x, result.impulse)
     assert check["cone"] <= 1e-9 * np.abs(qp.lower).max()   # A x - l in K_mu*
     assert check["stationarity"] < 1e-8 * np.abs(qp.q).max()

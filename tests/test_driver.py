@@ -50,7 +50,7 @@ def test_run_directory_holds_the_contract(tmp_path):
     lines = (out / "log.jsonl").read_text().splitlines()
     assert len(lines) == 60
     record = json.loads(lines[-1])
-    for key in ("t", "contacts", "rows", "solver", "iterations", "primal_residual",
+    for key in ("t", "contacts", "rows", "solver", "iterations", "residual", "violation",
                 "wall_seconds"):
         assert key in record
     assert record["solver"] == "osqp" and record["t"] == pytest.approx(0.3)

@@ -91,7 +91,7 @@ def test_failure_policy_retries_then_reports():
     assert not result.solved
     assert result.iterations == 3 + 6
     assert "max iterations" in result.status
-    assert result.dual_residual > 0
+    assert result.residual > 1e-12
     # a retry that succeeds is accepted
     retried = DualSolver(tolerance=1e-6, max_iterations=5, retry_factor=400).solve(
         qp, warm_x, np.zeros(qp.n_rows))

@@ -592,7 +592,7 @@ def test_unsolved_osqp_step_falls_back_to_clarabel_and_says_so(tmp_path):
     with pytest.warns(RuntimeWarning, match="fallback clarabel"):
         out = driver.run(config, tmp_path / "run", quiet=True)
     records = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
-    fallback = [r for r in records if r["status"].startswith("fallback clarabel")]
+    fallback = [r for r in records if "fallback clarabel" in r["status"]]
     assert fallback and all(r["solved"] for r in records)
     reference = driver.run(small_config(duration=0.05), tmp_path / "reference", quiet=True)
     with h5py.File(out / "trajectory.h5") as a, h5py.File(reference / "trajectory.h5") as b:

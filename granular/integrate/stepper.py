@@ -11,6 +11,7 @@ from ..contact import ContactFinder, match_previous
 from ..effects import effects_for
 from ..neighbor import CellList
 from ..qp import QPAssembler, OSQPSolver
+from ..qp.solver import Solver, SolveStatus
 from ..qp._kernels import map_multipliers
 from . import _kernels
 
@@ -30,8 +31,8 @@ class StepStats:
     rows: int
     nnz: int
     iterations: int
-    primal_residual: float
-    dual_residual: float
+    residual: float        # relative natural-map residual of the solution (qp/solver.py)
+    violation: float       # m/s by which the solution leaves the contact cone (qp/solver.py)
     status: str
     solved: bool
     solver_setup: bool
@@ -95,10 +96,13 @@ class Simulation:
         self.effects = effects_for(model, cone_facets, state, self.h, cone, max_recovery_speed)
         self.cone_facets = self.effects["friction"].facets if "friction" in self.effects else 1
         self.solver = solver or OSQPSolver()
+        if not isinstance(self.solver, Solver):
+            raise TypeError(f"solver {self.solver!r} lacks the Solver protocol's name, cones, "
+                            f"solve and reset (granular/qp/solver.py)")
         # cone: "polyhedral" (eq. 16, cone_facets rows) or "exact" (eq. 18, rows [n; t1; t2])
-        if cone not in getattr(self.solver, "cones", ("polyhedral",)):
-            raise ValueError(f"solver {getattr(self.solver, 'name', self.solver)!r} cannot solve "
-                             f"cone={cone!r}; it supports {getattr(self.solver, 'cones', ('polyhedral',))}")
+        if cone not in self.solver.cones:
+            raise ValueError(f"solver {self.solver.name!r} cannot solve cone={cone!r}; it "
+                             f"supports {self.solver.cones}")
         self.cone = cone
         self.on_unsolved = on_unsolved
         if max_recovery_speed is not None and not max_recovery_speed > 0:
@@ -114,7 +118,7 @@ class Simulation:
             self.domain = (lower, upper)
         if fallback_solver == "auto":
             fallback_solver = None
-            if getattr(self.solver, "name", "") != "clarabel":
+            if self.solver.name != "clarabel":
                 from ..qp import ClarabelSolver
                 fallback_solver = ClarabelSolver()
         self.fallback_solver = fallback_solver
@@ -187,15 +191,15 @@ class Simulation:
         if result.solved or self.fallback_solver is None:
             return result
         second = self.fallback_solver.solve(qp, warm_x, warm_impulse)
-        name = getattr(self.fallback_solver, "name", "fallback")
-        first = getattr(self.solver, "name", "solver")
+        name, first = self.fallback_solver.name, self.solver.name
         warnings.warn(f"step {self.step_count} (t={self.state.time:.6g} s): {first} left the QP "
-                      f"unsolved ({result.status!r}, {result.iterations} iterations); "
-                      f"fallback {name}: {second.status!r}", RuntimeWarning, stacklevel=3)
-        if not second.solved and np.all(np.isfinite(result.x)):
+                      f"unsolved ({result.message!r}, {result.iterations} iterations); "
+                      f"fallback {name}: {second.message!r}", RuntimeWarning, stacklevel=3)
+        if not second.solved and np.all(np.isfinite(result.x)) \
+                and second.status is not SolveStatus.INFEASIBLE:
             return result
         self.fallbacks += 1
-        second.status = f"fallback {name}: {second.status} ({first}: {result.status})"
+        second.detail = f"fallback {name}: {second.detail} ({first}: {result.message})"
         second.iterations += result.iterations
         return second
 
@@ -250,11 +254,11 @@ class Simulation:
         if not np.all(np.isfinite(v_new)):
             bad = int(np.flatnonzero(~np.isfinite(v_new))[0] // model.dof_per_body)
             raise SimulationError(f"step {self.step_count}: non-finite velocity of body {bad} "
-                                  f"(solver status {result.status!r})")
+                                  f"(solver status {result.message!r})")
         if not result.solved:
             message = (f"step {self.step_count} (t={t:.6g} s): QP not solved "
-                       f"(status {result.status!r}, {result.iterations} iterations)")
-            if "infeasible" in str(result.status).lower():
+                       f"(status {result.message!r}, {result.iterations} iterations)")
+            if result.status is SolveStatus.INFEASIBLE:
                 # no velocity satisfies the rows (a body wedged between walls closer than its
                 # diameter): the iterate means nothing, so never go on with it
                 deepest = int(np.argmin(contacts.gap))
@@ -283,8 +287,8 @@ class Simulation:
         self.contacts = contacts
         self.impulse = result.impulse
         stats = StepStats(self.step_count, state.time, contacts.count, qp.n_rows, qp.nnz,
-                          result.iterations, result.primal_residual, result.dual_residual,
-                          result.status, result.solved, result.setup, t1 - t0, t2 - t1,
+                          result.iterations, result.residual, result.violation,
+                          result.message, result.solved, result.setup, t1 - t0, t2 - t1,
                           t3 - t2, t4 - t3,
                           float(contacts.gap.min()) if contacts.count else float("inf"),
                           epsilon)
@@ -314,9 +318,7 @@ class Simulation:
         """Drop the solver's internal state (OSQP's factorization and adapted rho), so the next
         step starts it afresh. A checkpoint does this in the running and in the resumed run
         alike, which makes a resumed trajectory identical to an uninterrupted one."""
-        reset = getattr(self.solver, "reset", None)
-        if reset is not None:
-            reset()
+        self.solver.reset()
 
     # ---- observables ------------------------------------------------------------------------
     def kinetic_energy(self) -> float:

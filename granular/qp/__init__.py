@@ -1,6 +1,7 @@
 """The per-step contact QP (eq. 16): assembly and solvers."""
 from .assembly import ContactQP, QPAssembler, dense_reference
-from .osqp_solver import OSQPSolver, SolveResult, kkt_residual
+from .solver import Solver, SolveResult, SolveStatus
+from .osqp_solver import OSQPSolver, kkt_residual
 from .dual_solver import DualSolver, DualSettings, contact_residuals
 from .conic_solver import ClarabelSolver, ClarabelSettings
 from .osqp_solver import OSQPSettings
@@ -18,6 +19,7 @@ def solver_by_name(name: str, tolerance: float | None = None,
     given = dict(tolerance=tolerance, max_iterations=max_iterations)
     return solver(settings(**{k: v for k, v in given.items() if v is not None}))
 
-__all__ = ["ContactQP", "QPAssembler", "dense_reference", "OSQPSolver", "SolveResult",
+__all__ = ["ContactQP", "QPAssembler", "dense_reference", "OSQPSolver", "Solver", "SolveResult",
+           "SolveStatus",
            "kkt_residual", "DualSolver", "DualSettings", "contact_residuals",
            "ClarabelSolver", "ClarabelSettings", "OSQPSettings", "SOLVERS", "solver_by_name"]

@@ -19,7 +19,14 @@ import scipy.sparse as sp
 
 import clarabel
 
-from .osqp_solver import SolveResult
+from .dual_solver import contact_residuals
+from .solver import SolveResult, SolveStatus, free_flight
+
+# Clarabel's statuses short of Solved, in the terms of SolveStatus (others: FAILED)
+_STATUS = {clarabel.SolverStatus.PrimalInfeasible: SolveStatus.INFEASIBLE,
+           clarabel.SolverStatus.AlmostPrimalInfeasible: SolveStatus.INFEASIBLE,
+           clarabel.SolverStatus.MaxIterations: SolveStatus.MAX_ITERATIONS,
+           clarabel.SolverStatus.MaxTime: SolveStatus.MAX_ITERATIONS}
 
 
 @dataclass
@@ -95,7 +102,7 @@ class ClarabelSolver:
 
     def solve(self, qp, warm_x: np.ndarray, warm_impulse: np.ndarray) -> SolveResult:
         if qp.n_rows == 0:
-            return SolveResult(-qp.q, np.zeros(0), 0, 0.0, 0.0, "no contacts", True, False)
+            return free_flight(qp)
         exact = qp.cone == "exact"
         contacts = qp.row_start.shape[0] - 1
         cones, scale = cone_blocks(qp.row_start, qp.mu[:contacts] if exact else None, exact)
@@ -114,16 +121,15 @@ class ClarabelSolver:
                                                    s.retry_factor)
         x = size * np.asarray(solution.x, float)
         impulse = size * scale * np.asarray(solution.z, float)
-        slack = A @ x - qp.lower
-        if exact:
-            from . import _dual_kernels
-            violation = _dual_kernels.cone_violation(slack, qp.row_start,
-                                                     np.ascontiguousarray(qp.mu[:contacts]),
-                                                     True)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(impulse))):
+            status = SolveStatus.FAILED
+        elif solved:
+            status = SolveStatus.SOLVED
         else:
-            violation = float(np.max(-slack, initial=0.0))
-        stationarity = float(np.max(np.abs(x + qp.q - A.T @ impulse), initial=0.0))
-        if not np.all(np.isfinite(x)):
-            solved = False
-        return SolveResult(x, impulse, iterations, float(violation), stationarity,
-                           str(solution.status), bool(solved), True)
+            status = _STATUS.get(solution.status, SolveStatus.FAILED)
+        measures = contact_residuals(qp, x, impulse) if status is not SolveStatus.FAILED \
+            else dict(relative=np.inf, cone=np.inf)
+        return SolveResult(x=x, impulse=impulse, iterations=iterations, status=status,
+                           residual=measures["relative"], violation=measures["cone"],
+                           detail="" if status is SolveStatus.SOLVED else f"Clarabel: {solution.status}",
+                           setup=True)

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _dual_kernels as kernels
-from .osqp_solver import SolveResult
+from .solver import SolveResult, SolveStatus, free_flight
 
 
 @dataclass
@@ -126,7 +126,7 @@ class DualSolver:
 
     def solve(self, qp, warm_x: np.ndarray, warm_impulse: np.ndarray) -> SolveResult:
         if qp.n_rows == 0:
-            return SolveResult(-qp.q, np.zeros(0), 0, 0.0, 0.0, "no contacts", True, False)
+            return free_flight(qp)
         s = self.settings
         exact, mu = _cone_data(qp)
         w = self._workspace.get(qp.n_rows, qp.n_vars)
@@ -154,10 +154,14 @@ class DualSolver:
                 break
         self.last_lipschitz = self._lipschitz
         violation = kernels.cone_violation(w["g"], qp.row_start, mu, exact)
-        finite = bool(np.all(np.isfinite(w["x"])))
-        solved = bool(converged and finite)
-        status = "solved" if solved else (
-            f"max iterations (relative residual {residual / max(threshold / s.tolerance, 1e-300):.2e}"
-            f" > {s.tolerance:.0e})")
-        return SolveResult(w["x"].copy(), gamma, int(iterations), float(violation),
-                           float(residual), status, solved, False)
+        relative = residual / max(threshold / s.tolerance, 1e-300)
+        if not (np.all(np.isfinite(w["x"])) and np.all(np.isfinite(gamma))):
+            status, detail = SolveStatus.FAILED, "non-finite iterate"
+        elif converged:
+            status, detail = SolveStatus.SOLVED, ""
+        else:
+            status = SolveStatus.MAX_ITERATIONS
+            detail = f"relative residual {relative:.2e} > {s.tolerance:.0e}"
+        return SolveResult(x=w["x"].copy(), impulse=gamma, iterations=int(iterations),
+                           status=status, residual=float(relative), violation=float(violation),
+                           detail=detail)

@@ -7,19 +7,13 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from .dual_solver import contact_residuals
+from .solver import SolveResult, SolveStatus, free_flight
+
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
-
-
-@dataclass
-class SolveResult:
-    x: np.ndarray            # mass-scaled velocity M^(1/2) v
-    impulse: np.ndarray      # beta >= 0 per row (the paper's beta_k^(j) of eq. 14)
-    iterations: int
-    primal_residual: float
-    dual_residual: float
-    status: str
-    solved: bool
-    setup: bool              # True when the solver object was (re)built this step
+_INFEASIBLE = {int(osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE),
+               int(osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE)}
+_MAX_ITERATIONS = int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
 
 
 @dataclass
@@ -56,8 +50,7 @@ class OSQPSolver:
 
     def solve(self, qp, warm_x: np.ndarray, warm_impulse: np.ndarray) -> SolveResult:
         if qp.n_rows == 0:
-            # no contact: the unconstrained minimizer x = -q is the free flight velocity
-            return SolveResult(-qp.q, np.zeros(0), 0, 0.0, 0.0, "no contacts", True, False)
+            return free_flight(qp)
         upper = np.full(qp.n_rows, np.inf)
         built = False
         if self._solver is None or not qp.same_pattern or self._shape != (qp.n_rows, qp.nnz):
@@ -80,13 +73,25 @@ class OSQPSolver:
             result = self._solver.solve(raise_error=False)
             iterations += result.info.iter
             self._solver.update_settings(max_iter=self.settings.max_iterations)
-        solved = result.info.status_val == _SOLVED
+        code = int(result.info.status_val)
         x = np.asarray(result.x)
-        if not np.all(np.isfinite(x)):
-            solved = False
-        return SolveResult(x, np.maximum(-np.asarray(result.y), 0.0), int(iterations),
-                           float(result.info.prim_res), float(result.info.dual_res),
-                           result.info.status, solved, built)
+        impulse = np.maximum(-np.asarray(result.y), 0.0)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(impulse))):
+            status = SolveStatus.FAILED
+        elif code == _SOLVED:
+            status = SolveStatus.SOLVED
+        elif code in _INFEASIBLE:
+            status = SolveStatus.INFEASIBLE
+        elif code == _MAX_ITERATIONS:
+            status = SolveStatus.MAX_ITERATIONS
+        else:
+            status = SolveStatus.FAILED
+        measures = contact_residuals(qp, x, impulse) if status is not SolveStatus.FAILED \
+            else dict(relative=np.inf, cone=np.inf)
+        return SolveResult(x=x, impulse=impulse, iterations=int(iterations), status=status,
+                           residual=measures["relative"], violation=measures["cone"],
+                           detail="" if status is SolveStatus.SOLVED else f"OSQP: {result.info.status}",
+                           setup=built)
 
 
 def kkt_residual(qp, x: np.ndarray, impulse: np.ndarray) -> dict:
