@@ -228,20 +228,22 @@ def register_bench(sub) -> None:
     for name, func, text in (("step", _run_step, "per-phase ms per step on a settled pile"),
                              ("friction", _run_friction, "the same pile with and without friction"),
                              ("effects", _run_effects, "the same pile without and with each "
-                              "effect of issue 7 (restitution, rolling, ...), side by side")):
+                              "effect (restitution, rolling, ...), side by side")):
         p = sub.add_parser(name, help=text)
-        p.add_argument("--dim", type=int, choices=[2, 3], default=3)
+        p.add_argument("--dim", type=int, choices=[2, 3], default=3,
+                       help="2: disks, 3: spheres")
         p.add_argument("--n", type=int, default=1000, help="number of bodies")
-        p.add_argument("--steps", type=int, default=5, help="timed steps")
+        p.add_argument("--steps", type=int, default=5, help="number of timed steps")
         p.add_argument("--solver", default="osqp", choices=list(STEP_SOLVERS),
-                       help="none: time neighbor search and assembly only")
-        p.add_argument("--json", action="store_true", help="one JSON object")
+                       help="the QP solver; none: time neighbor search and assembly only")
+        p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
         if name == "effects":
             p.add_argument("--effects", default=None,
                            help=f"comma-separated subset of {','.join(EFFECTS)} (default: all)")
         if name == "step":
-            p.add_argument("--settle-steps", type=int, default=3, help="untimed steps first")
-            p.add_argument("--cone-facets", type=int, default=8)
+            p.add_argument("--settle-steps", type=int, default=3, help="untimed steps before the timed ones")
+            p.add_argument("--cone-facets", type=int, default=8,
+                           help="facets of the polyhedral friction cone (3D)")
             p.add_argument("--cone", choices=["polyhedral", "exact"], default="polyhedral",
                            help="exact: the circular cone of eq. (18) (dual, clarabel)")
             p.add_argument("--tolerance", type=float, default=None,

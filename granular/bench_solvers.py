@@ -264,14 +264,20 @@ def _run_accuracy(args):
 def register_bench(sub) -> None:
     p = sub.add_parser("fclib", help="solve FCLIB problems with every solver (JSON lines)")
     p.add_argument("files", nargs="+", help="FCLIB .hdf5 files")
-    p.add_argument("--solvers", default="apgd,clarabel,osqp")
+    p.add_argument("--solvers", default="apgd,clarabel,osqp",
+                   help="comma-separated solvers to run on each problem")
     p.add_argument("--tolerance", type=float, default=1e-6,
                    help="target error (APGD stops on it; every solver is judged by it)")
-    p.add_argument("--clarabel-tolerance", type=float, default=1e-10)
+    p.add_argument("--clarabel-tolerance", type=float, default=1e-10,
+                   help="Clarabel's own tolerance (its error is then judged by --tolerance)")
     p.set_defaults(func=_run_fclib)
     p = sub.add_parser("accuracy", help="work-precision study: CSV + PNG")
-    p.add_argument("--out", default="runs/work_precision")
-    p.add_argument("--size", choices=["default", "quick"], default="default")
-    p.add_argument("--tolerances", default="1e-2,1e-4,1e-6,1e-8")
-    p.add_argument("--h-divisors", default="1,2,4", help="h = h0 / divisor")
+    p.add_argument("--out", default="runs/work_precision",
+                   help="directory for work_precision.csv and .png")
+    p.add_argument("--size", choices=["default", "quick"], default="default",
+                   help="quick: small scenes and short runs (a smoke test)")
+    p.add_argument("--tolerances", default="1e-2,1e-4,1e-6,1e-8",
+                   help="comma-separated solver tolerances, one point of each curve per value")
+    p.add_argument("--h-divisors", default="1,2,4",
+                   help="comma-separated divisors of the scene's step size: h = h0 / divisor")
     p.set_defaults(func=_run_accuracy)

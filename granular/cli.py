@@ -1,5 +1,4 @@
-"""Command line. Each command group lives in the module that owns it and adds itself here
-through a `register(subparsers)` function; this file only wires them together."""
+"""The `granular` command."""
 from __future__ import annotations
 
 import argparse
@@ -14,17 +13,52 @@ COMMAND_MODULES = [driver, config, paper, postprocess_cli, sweep, peers]
 BENCH_MODULES = [bench]
 
 
+DESCRIPTION = """\
+Granular dynamics of 2D disks and 3D spheres by Anitescu's optimization-based time stepping:
+one convex QP per step, no contact stiffness.
+
+  granular run configs/brazil_nut_2d.yaml --out runs/brazil_nut_2d   a scene into a run directory
+  granular plot runs/brazil_nut_2d                                   its plots again
+  granular config-reference                                          every config key
+
+`granular COMMAND --help` explains a command and its options."""
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Every option's help ends with its default, unless the text already names it or there
+    is none worth showing (a flag, an unset value, an empty list)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        default = action.default
+        if not action.option_strings or "default" in text or default is None or \
+                isinstance(default, bool) or default is argparse.SUPPRESS or default == []:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose subcommands share the help formatter."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+
 class UserError(Exception):
     """A mistake in what the user asked for: printed as one line, no traceback, exit 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="granular", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = Parser(prog="granular", description=DESCRIPTION)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in COMMAND_MODULES:
         module.register(sub)
-    bench_parser = sub.add_parser("bench", help="benchmarks (printed, not asserted)")
-    bench_sub = bench_parser.add_subparsers(dest="what", required=True)
+    bench_parser = sub.add_parser("bench", help="benchmarks: time per step and per phase, "
+                                                 "solver accuracy, FCLIB problems",
+                                  description="Benchmarks: each prints its measurements "
+                                              "(nothing is asserted).")
+    bench_sub = bench_parser.add_subparsers(dest="what", required=True, metavar="BENCHMARK")
     for module in BENCH_MODULES:
         module.register_bench(bench_sub)
     return parser
@@ -33,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        args.func(args)
+        status = args.func(args)      # a command may return its exit status
     except driver.RunInterrupted as error:
         print(f"granular: {error}", file=sys.stderr)
         return 130
@@ -46,7 +80,7 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("granular: interrupted", file=sys.stderr)
         return 130
-    return 0
+    return status if isinstance(status, int) else 0
 
 
 if __name__ == "__main__":

@@ -65,63 +65,110 @@ def _prepare_directory(out: Path) -> None:
                           f"or continue it with `granular resume {out}`")
 
 
-class Progress:
-    """One self-rewriting stderr line: step, percent, steps/s, ETA, contacts. Silent when
-    stderr is not a terminal or with quiet=True."""
+class _PlainDumper(yaml.SafeDumper):
+    """YAML without anchors and aliases (&id001 / *id001) where the config shares an object."""
 
-    def __init__(self, total_steps: int, quiet: bool):
-        self.total = total_steps
-        self.enabled = not quiet and sys.stderr.isatty()
-        self.start = time.perf_counter()
-        self.first_step = None
-        self.last_print = 0.0
+    def ignore_aliases(self, data) -> bool:
+        return True
 
-    def update(self, step: int, stats) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if self.first_step is None:
-            self.first_step, self.start = step, now
-            return
-        if now - self.last_print < 0.2 and step < self.total:
-            return
-        self.last_print = now
-        done = step - self.first_step
-        rate = done / max(now - self.start, 1e-9)
-        eta = (self.total - step) / max(rate, 1e-9)
-        width = 30
-        filled = int(width * step / self.total)
-        print(f"\r[{'#' * filled}{'.' * (width - filled)}] {step}/{self.total} "
-              f"{100 * step / self.total:5.1f}%  {rate:6.1f} steps/s  ETA {eta:6.0f} s  "
-              f"contacts {stats.contacts}", end="", file=sys.stderr, flush=True)
 
-    def close(self) -> None:
-        if self.enabled:
-            print(file=sys.stderr)
+def write_config(out: Path, config: dict) -> None:
+    """The resolved config, every default filled in, as plain YAML: DIR/config.yaml."""
+    (out / "config.yaml").write_text(yaml.dump(config, Dumper=_PlainDumper, sort_keys=False))
+
+
+def progress_bar(total: int, initial: int = 0, quiet: bool = False, unit: str = "step",
+                 desc: str | None = None):
+    """tqdm's bar on stderr (rate, ETA); off with quiet=True and when stderr is not a
+    terminal, so a log file or a pipe gets no carriage-return lines."""
+    from tqdm import tqdm
+    return tqdm(total=total, initial=initial, unit=unit, desc=desc, file=sys.stderr,
+                disable=True if quiet else None, dynamic_ncols=True, mininterval=0.25)
+
+
+def intruder_headline(trajectory) -> str | None:
+    """The Brazil-nut observable of a run with one body distinctly larger than the rest
+    (1.5x the next radius): when it surfaced (postprocess.rise_time), or that it has not;
+    None for any other scene."""
+    import postprocess as pp
+    from postprocess.observables import shake_period
+
+    radii = np.sort(trajectory.radius)
+    if radii.size < 3 or radii[-1] < 1.5 * radii[-2] or trajectory.frame_count < 2:
+        return None
+    rise = pp.rise_time(trajectory)
+    if not np.isfinite(rise):
+        return f"the intruder has not surfaced by t = {trajectory.time[-1]:.4g} s"
+    period = shake_period(trajectory)
+    shakes = f" (after {rise / period:.0f} shakes)" if period else ""
+    return f"the intruder surfaced at t = {rise:.3g} s{shakes}"
+
+
+def _summary(out: Path, started: float) -> str:
+    """One line for the end of a run: steps taken and solved, wall time, the headline."""
+    from postprocess import load_trajectory
+
+    trajectory = load_trajectory(out)
+    solved = trajectory.steps.get("solved", np.zeros(0))
+    unsolved = int(np.count_nonzero(solved == 0))
+    solved_text = "all solved" if unsolved == 0 else \
+        f"{unsolved} not solved (their status is in log.jsonl)"
+    parts = [f"{solved.size} steps to t = {trajectory.time[-1]:.4g} s, {solved_text}, in "
+             f"{time.perf_counter() - started:.1f} s"]
+    headline = intruder_headline(trajectory)
+    if headline:
+        parts.append(headline)
+    return "; ".join(parts)
 
 
 def run(config_source, out: Path | None = None, overrides=(), quiet: bool = False) -> Path:
+    started = time.perf_counter()
     config = load_config(config_source, overrides)
     out = Path(out) if out else default_run_directory(config)
     _prepare_directory(out)
     if config["paper"]["example"] != "none":
         from .paper.cli import run_config_example
-        (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+        write_config(out, config)
         return run_config_example(config, out, quiet)
     model, state = build_scene(config).build()
     sim = make_simulation(config, model, state)
     config["run"]["epsilon"] = sim.epsilon  # resolved: the default is derived from the radii
-    (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
-    return _advance(config, out, sim, resume=None, quiet=quiet)
+    write_config(out, config)
+    return _advance(config, out, sim, resume=None, quiet=quiet, started=started)
 
 
-def resume(run_directory: Path, quiet: bool = False) -> Path:
+# what `granular resume DIR --set` may change: anything else would make the continued run
+# a different scene from the one its first part ran
+RESUME_OVERRIDES = ("run.duration",)
+
+
+def resume(run_directory: Path, quiet: bool = False, overrides=()) -> Path:
+    """Continue a run from DIR/checkpoint.npz; overrides (only run.duration) extend it."""
+    started = time.perf_counter()
     out = Path(run_directory)
     config_path = out / "config.yaml"
     if not config_path.exists():
         raise ConfigError(f"{out}: not a run directory (no config.yaml)")
-    config = load_config(config_path, name=None)
+    for text in overrides:
+        key = text.split("=", 1)[0].strip()
+        if key not in RESUME_OVERRIDES:
+            raise ConfigError(f"{key}: cannot change when a run is resumed; "
+                              f"`granular resume --set` takes only {', '.join(RESUME_OVERRIDES)}")
+    config = load_config(config_path, overrides, name=None)
     checkpoint = read_checkpoint(out)
+    steps_done = int(checkpoint["step_count"])
+    if steps_done >= _total_steps(config["run"]):
+        reached = float(checkpoint["time"])
+        if overrides:
+            raise ConfigError(f"run.duration: got {config['run']['duration']:g}; the run in "
+                              f"{out} already reached t = {reached:.6g} s: give a longer one")
+        if not quiet:
+            print(f"granular: {out} is complete ({steps_done} steps, t = {reached:.6g} s); "
+                  f"extend it with `granular resume {out} --set run.duration=SECONDS`",
+                  file=sys.stderr)
+        return out
+    if overrides:
+        write_config(out, config)
     model, state = build_scene(config).build()
     for name in ("radius", "mass", "inertia", "material"):
         getattr(model, name)[:] = checkpoint[name]
@@ -131,13 +178,17 @@ def resume(run_directory: Path, quiet: bool = False) -> Path:
     sim = make_simulation(config, model, state)
     sim.restore_warm_start(checkpoint["warm_keys"], checkpoint["warm_row_start"],
                            checkpoint["warm_impulse"], int(checkpoint["step_count"]))
-    return _advance(config, out, sim, resume=checkpoint, quiet=quiet)
+    return _advance(config, out, sim, resume=checkpoint, quiet=quiet, started=started)
 
 
-def _advance(config, out: Path, sim: Simulation, resume, quiet: bool) -> Path:
+def _total_steps(run_config: dict) -> int:
+    return int(math.ceil(run_config["duration"] / run_config["step_size"] - 1e-9))
+
+
+def _advance(config, out: Path, sim: Simulation, resume, quiet: bool, started: float) -> Path:
     run_cfg, output = config["run"], config["output"]
     h = run_cfg["step_size"]
-    total_steps = int(math.ceil(run_cfg["duration"] / h - 1e-9))
+    total_steps = _total_steps(run_cfg)
     frame_steps = max(1, int(round(output["frame_interval"] / h)))
     model, state = sim.model, sim.state
     if resume is None:
@@ -167,7 +218,7 @@ def _advance(config, out: Path, sim: Simulation, resume, quiet: bool) -> Path:
         write_checkpoint(out, sim, trajectory.frames)
         sim.reset_solver()
 
-    progress = Progress(total_steps, quiet)
+    progress = progress_bar(total_steps, sim.step_count, quiet)
     write_failed = False
     try:
         if resume is None:
@@ -189,7 +240,8 @@ def _advance(config, out: Path, sim: Simulation, resume, quiet: bool) -> Path:
                 write_frame()
                 raise SimulationError(f"step {stats.step}: body {bad} has a non-finite "
                                       f"position")
-            progress.update(sim.step_count, stats)
+            progress.set_postfix_str(f"{stats.contacts} contacts", refresh=False)
+            progress.update()
             if sim.step_count % frame_steps == 0 or sim.step_count == total_steps:
                 write_frame()
                 if (trajectory.frames - 1) % output["checkpoint_frames"] == 0:
@@ -223,6 +275,8 @@ def _advance(config, out: Path, sim: Simulation, resume, quiet: bool) -> Path:
         pictures = plot_summary(out)
         if not quiet:
             print(f"pictures: {', '.join(str(p) for p in pictures)}", file=sys.stderr)
+    if not quiet:
+        print(f"granular: {_summary(out, started)}", file=sys.stderr)
     return out
 
 
@@ -232,9 +286,14 @@ def register(sub) -> None:
     p.add_argument("--out", help="run directory (default runs/<name>-<timestamp>)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. --set run.step_size=0.05 (repeatable)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true",
+                   help="print only the run directory: no progress bar, no summary")
     p.set_defaults(func=lambda args: print(run(args.config, args.out, args.set, args.quiet)))
-    p = sub.add_parser("resume", help="continue a run from its checkpoint")
+    p = sub.add_parser("resume", help="continue a run from its checkpoint, or extend a "
+                                      "finished one with --set run.duration=SECONDS")
     p.add_argument("directory", help="the run directory")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=lambda args: print(resume(args.directory, args.quiet)))
+    p.add_argument("--set", action="append", default=[], metavar="run.duration=SECONDS",
+                   help="a longer duration for the run (the only key a resume can change)")
+    p.add_argument("--quiet", action="store_true",
+                   help="print only the run directory: no progress bar, no summary")
+    p.set_defaults(func=lambda args: print(resume(args.directory, args.quiet, args.set)))

@@ -28,19 +28,20 @@ def register(sub) -> None:
                                     "packing, kinetic energy (into DIR/plots/)")
     p.add_argument("dir", help="run directory (holds trajectory.h5)")
     p.add_argument("--quantile", type=float, default=0.9,
-                   help="bed height = this quantile of the body heights (default 0.9)")
+                   help="bed height = this quantile of the body heights")
     p.set_defaults(func=_plot)
 
     r = sub.add_parser("render", help="pictures of frames and a GIF of a run (into "
                                       "DIR/render/)")
     r.add_argument("dir", help="run directory (holds trajectory.h5)")
     r.add_argument("--frames", type=_frames, default=[0, -1],
-                   help="comma-separated frame numbers, negative from the end (default 0,-1)")
+                   help="comma-separated frame numbers, negative from the end (default: 0,-1)")
     r.add_argument("--gif", action="store_true", help="also write DIR/render/run.gif")
     r.add_argument("--gif-frames", type=int, default=80,
-                   help="at most this many evenly spaced frames in the GIF (default 80)")
+                   help="at most this many evenly spaced frames in the GIF")
     r.add_argument("--backend", choices=["auto", "pyvista", "matplotlib"], default="auto",
-                   help="pyvista off screen, or matplotlib; auto: pyvista when it can render")
+                   help="pyvista off screen (the viz extra), or matplotlib; auto: pyvista when it "
+                        "is installed and can render")
     r.set_defaults(func=_render)
 
 
@@ -56,8 +57,8 @@ def _render(args) -> None:
 
     if args.gif_frames < 1:
         raise ValueError(f"--gif-frames must be >= 1, got {args.gif_frames}")
-    paths, backend = render(_run_dir(args.dir), frames=args.frames, gif=args.gif,
+    paths, backend, fallback_reason = render(_run_dir(args.dir), frames=args.frames, gif=args.gif,
                             backend=args.backend, gif_frames=args.gif_frames)
     for path in paths:
         print(f"wrote {path}")
-    print(f"(drawn with {backend})")
+    print(f"(drawn with {backend}" + (f": {fallback_reason})" if fallback_reason else ")"))

@@ -1,7 +1,8 @@
 """Pictures of frames and an animated GIF of a run, with pyvista off screen (spheres or disks
 coloured by size class, the intruder red, the walls grey; the 3D view is the cut-away of
-`postprocess.draw`). Where VTK cannot open an off-screen window (no EGL/OSMesa library on the
-machine) the same pictures are drawn with matplotlib instead; `backend` says which.
+`postprocess.draw`). pyvista comes with the `viz` extra (pip install "granular[viz]"); where
+it is not installed, or VTK cannot open an off-screen window (no EGL/OSMesa library on the
+machine), the same pictures are drawn with matplotlib instead, and `render` says why.
 
 pyvista's off-screen rendering needs, on a headless Linux machine, the system's libEGL with a
 Mesa driver (Debian/Ubuntu: libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri) or an X server
@@ -33,32 +34,39 @@ def _headless_environment() -> None:
         os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 
+NOT_INSTALLED = 'pyvista is not installed (it comes with pip install "granular[viz]")'
+NO_GL = ("pyvista cannot render off screen on this machine (no EGL/OSMesa GL library or X "
+         "display; Debian/Ubuntu: apt-get install libegl1 libgl1 libegl-mesa0 "
+         "libgl1-mesa-dri)")
+
+
 @lru_cache(maxsize=1)
-def pyvista_available() -> bool:
-    """Whether pyvista can render off screen here, probed in a child process (a missing GL
-    library can abort the process rather than raise)."""
+def pyvista_problem() -> str | None:
+    """Why pyvista cannot render off screen here (NOT_INSTALLED or NO_GL), None when it can;
+    probed in a child process (a missing GL library can abort the process, not raise)."""
     try:
         import pyvista  # noqa: F401
     except ImportError:
-        return False
+        return NOT_INSTALLED
     _headless_environment()
     try:
         probe = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, timeout=60,
                                env=dict(os.environ))
     except (OSError, subprocess.TimeoutExpired):
-        return False
-    return probe.returncode == 0
+        return NO_GL
+    return None if probe.returncode == 0 else NO_GL
 
 
-def choose_backend(backend: str = "auto") -> str:
+def choose_backend(backend: str = "auto") -> tuple[str, str | None]:
+    """(backend to draw with, why not pyvista when auto fell back to matplotlib)."""
     if backend not in ("auto", "pyvista", "matplotlib"):
         raise ValueError(f"render backend must be auto, pyvista or matplotlib, got {backend!r}")
     if backend == "auto":
-        return "pyvista" if pyvista_available() else "matplotlib"
-    if backend == "pyvista" and not pyvista_available():
-        raise ValueError("pyvista cannot render off screen on this machine (no EGL/OSMesa "
-                         "GL library or X display); use --backend matplotlib")
-    return backend
+        problem = pyvista_problem()
+        return ("matplotlib", problem) if problem else ("pyvista", None)
+    if backend == "pyvista" and pyvista_problem():
+        raise ValueError(f"{pyvista_problem()}; use --backend matplotlib")
+    return backend, None
 
 
 class _PyvistaPainter:
@@ -159,10 +167,11 @@ def _painter(builder, backend):
 
 
 def render(run_dir, frames=(0, -1), gif: bool = False, out_dir=None, backend: str = "auto",
-           gif_frames: int = GIF_FRAMES, frame_seconds: float = 0.08) -> tuple[list[Path], str]:
+           gif_frames: int = GIF_FRAMES, frame_seconds: float = 0.08
+           ) -> tuple[list[Path], str, str | None]:
     """PNG pictures of `frames` (negative: from the end) into out_dir (default run_dir/render)
     as frame_NNNNN.png, and with gif=True run.gif of up to `gif_frames` evenly spaced frames.
-    Returns (paths written, backend used)."""
+    Returns (paths written, backend used, why not pyvista where auto chose matplotlib)."""
     from PIL import Image
 
     run_dir = Path(run_dir)
@@ -171,7 +180,7 @@ def render(run_dir, frames=(0, -1), gif: bool = False, out_dir=None, backend: st
         (run_dir if run_dir.is_dir() else run_dir.parent) / "render"
     out.mkdir(parents=True, exist_ok=True)
     indices = [trajectory.frame_index(int(f)) for f in frames]
-    backend = choose_backend(backend)
+    backend, fallback_reason = choose_backend(backend)
     builder = SceneBuilder(trajectory)
     painter = _painter(builder, backend)
     written = []
@@ -192,4 +201,4 @@ def render(run_dir, frames=(0, -1), gif: bool = False, out_dir=None, backend: st
             written.append(path)
     finally:
         painter.close()
-    return written, backend
+    return written, backend, fallback_reason

@@ -10,10 +10,7 @@ import scipy.sparse as sp
 from granular.cli import main
 from granular.qp.local import LocalProblem, local_error, read_fclib, solve_local
 
-FCLIB = Path(__file__).resolve().parents[2] / "shared" / "fclib"
-if not FCLIB.is_dir():
-    FCLIB = Path("/work/shared/fclib")
-needs_samples = pytest.mark.skipif(not FCLIB.is_dir(), reason="FCLIB samples not present")
+FCLIB = Path(__file__).resolve().parents[1] / "data" / "fclib"   # shipped in the repository
 
 
 def single_contact(mu=0.3):
@@ -50,7 +47,6 @@ def test_osqp_polyhedral_error_floor():
     assert result.solved and result.error < 1e-6
 
 
-@needs_samples
 def test_read_local_and_global_samples():
     local = read_fclib(FCLIB / "fclib_local_problem_test.hdf5")
     assert local.form == "local" and local.contacts == 48
@@ -68,7 +64,6 @@ def test_read_local_and_global_samples():
         read_fclib(FCLIB / "siconos_Chute-ndof-768-nc-4-3.hdf5")
 
 
-@needs_samples
 @pytest.mark.parametrize("name", ["fclib_local_problem_test.hdf5",
                                   "siconos_Box_Stacks-i0122-82-5.hdf5",
                                   "siconos_Spheres-i099-356-679.hdf5",
@@ -83,7 +78,6 @@ def test_apgd_reaches_1e6_where_clarabel_does(name):
     assert np.abs(apgd.u - clarabel.u).max() < 1e-4 * np.abs(problem.q).max()
 
 
-@needs_samples
 def test_unsolvable_is_reported_not_accepted():
     """A solve that misses the error target says so (the failure policy)."""
     problem = read_fclib(FCLIB / "fclib_local_problem_test.hdf5")
@@ -92,7 +86,6 @@ def test_unsolvable_is_reported_not_accepted():
     assert "error" in result.status or "max iterations" in result.status
 
 
-@needs_samples
 def test_bench_fclib_prints_one_json_line_per_problem_and_solver(capsys):
     files = [str(FCLIB / "fclib_local_problem_test.hdf5"),
              str(FCLIB / "siconos_Chute-ndof-768-nc-4-3.hdf5")]

@@ -1,4 +1,6 @@
 """Post-processing from trajectory.h5 alone, on synthetic runs with known answers."""
+import sys
+
 import numpy as np
 import pytest
 
@@ -173,10 +175,26 @@ def test_render_cli_pngs_and_gif(rising_run):
 def test_render_matplotlib_backend(rising_run):
     from postprocess.render import render
 
-    paths, backend = render(rising_run, frames=[-1], gif=False, backend="matplotlib")
+    paths, backend, _ = render(rising_run, frames=[-1], gif=False, backend="matplotlib")
     assert backend == "matplotlib" and paths[0].exists()
 
 
 def test_cli_refuses_a_directory_without_trajectory(tmp_path, capsys):
     assert main(["plot", str(tmp_path)]) == 2
     assert "trajectory.h5" in capsys.readouterr().err
+
+
+def test_render_without_pyvista_names_the_viz_extra(rising_run, monkeypatch, capsys):
+    import postprocess.render as render_module
+
+    monkeypatch.setitem(sys.modules, "pyvista", None)       # import pyvista raises ImportError
+    render_module.pyvista_problem.cache_clear()
+    try:
+        assert main(["render", str(rising_run), "--frames", "-1", "--backend", "pyvista"]) == 2
+        error = capsys.readouterr().err
+        assert 'pip install "granular[viz]"' in error and "EGL" not in error
+        assert main(["render", str(rising_run), "--frames", "-1"]) == 0
+        out = capsys.readouterr().out
+        assert "drawn with matplotlib: pyvista is not installed" in out and "viz" in out
+    finally:
+        render_module.pyvista_problem.cache_clear()

@@ -85,3 +85,64 @@ def test_two_mpi_ranks_share_the_grid(tmp_path):
     rows = read_summary(tmp_path / "out" / "summary.csv")
     assert len(rows) == 3 and all(r["status"] == "ok" for r in rows)
     assert sorted({r["rank"] for r in rows}) == ["0", "1"]
+
+
+def test_a_rerun_keeps_the_points_done_and_extends_shorter_ones(tmp_path, capsys):
+    path = write_sweep(tmp_path, {"drive.gamma": [0.5, 2.5]},
+                       observables=["final_intruder_height"])
+    first = read_summary(run_sweep(path, tmp_path / "out"))
+    trajectory = tmp_path / "out" / "point_0001" / "trajectory.h5"
+    written = trajectory.stat().st_mtime_ns
+    from granular.cli import main
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err
+    assert "point 1/2 (drive.gamma=0.5): already done" in err
+    assert "point 2/2 (drive.gamma=2.5): already done" in err
+    again = read_summary(tmp_path / "out" / "summary.csv")
+    assert again == first                                # the good summary is kept
+    assert trajectory.stat().st_mtime_ns == written      # and the run was not redone
+    # a longer run.duration in the sweep file extends each point's run
+    path = write_sweep(tmp_path, {"drive.gamma": [0.5, 2.5]}, set=["run.duration=0.3"],
+                       observables=["final_intruder_height"])
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 0
+    assert "extended from 0.2 s" in capsys.readouterr().err
+    import h5py
+    with h5py.File(trajectory) as f:
+        assert f["time"][-1] == pytest.approx(0.3) and f.attrs["complete"]
+
+
+def test_a_point_holding_another_config_fails_and_the_sweep_exits_nonzero(tmp_path, capsys):
+    from granular.cli import main
+    path = write_sweep(tmp_path, {"drive.gamma": [0.5, 2.5]},
+                       observables=["final_intruder_height"])
+    run_sweep(path, tmp_path / "out")
+    path = write_sweep(tmp_path, {"drive.gamma": [0.5, 1.5]},
+                       observables=["final_intruder_height"])
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "1 point(s) failed" in err and "drive.gamma: 2.5 there, 1.5 in this sweep" in err
+    rows = read_summary(tmp_path / "out" / "summary.csv")
+    assert rows[0]["status"] == "ok" and float(rows[0]["final_intruder_height"]) > 0
+    assert rows[1]["status"].startswith("failed: ") and rows[1]["final_intruder_height"] == "nan"
+
+
+def test_an_interrupted_point_is_resumed(tmp_path, monkeypatch, capsys):
+    from granular import driver
+    from granular.integrate import Simulation
+    path = write_sweep(tmp_path, {"drive.gamma": [2.5]}, observables=["final_intruder_height"])
+    reference = read_summary(run_sweep(path, tmp_path / "whole"))
+    original = Simulation.step
+
+    def step(self):
+        if self.step_count == 10:
+            raise KeyboardInterrupt
+        return original(self)
+
+    monkeypatch.setattr(Simulation, "step", step)
+    with pytest.raises(driver.RunInterrupted):
+        driver.run(tmp_path / "base.yaml", tmp_path / "split" / "point_0000",
+                   ["drive.gamma=2.5"], quiet=True)
+    monkeypatch.undo()
+    rows = read_summary(run_sweep(path, tmp_path / "split", quiet=False))
+    assert "point 1/1 (drive.gamma=2.5): resumed" in capsys.readouterr().err
+    assert rows[0]["final_intruder_height"] == reference[0]["final_intruder_height"]

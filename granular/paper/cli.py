@@ -199,7 +199,7 @@ def register(sub) -> None:
                         ("table2", "bar (examples 3-4), Table 2, Figs 4-6")):
         q = paper_sub.add_parser(table, help=text)
         q.add_argument("--out", help="directory for the PNG figures (default runs/paper)")
-        q.add_argument("--k-max", type=int, default=7, help="h = 0.1/2^k for k = 0..K (7)")
+        q.add_argument("--k-max", type=int, default=7, help="step sizes h = 0.1/2^k for k = 0..K")
         q.add_argument("--no-figures", action="store_true", help="tables only")
         q.add_argument("--json", action="store_true", help="print the result as one JSON object")
         q.set_defaults(func=_main, table=table)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import itertools
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -98,10 +99,71 @@ def _communicator():
     return comm if comm.Get_size() > 1 else None
 
 
+def _differences(requested, stored, prefix="") -> list[tuple[str, object, object]]:
+    """(key, requested value, stored value) for every key where two resolved configs differ;
+    a run.epsilon left to its default matches the one the run resolved."""
+    if isinstance(requested, dict) and isinstance(stored, dict):
+        found = []
+        for key in dict.fromkeys([*requested, *stored]):
+            path = f"{prefix}.{key}" if prefix else str(key)
+            if path == "run.epsilon" and requested.get(key) is None:
+                continue
+            found += _differences(requested.get(key), stored.get(key), path)
+        return found
+    if isinstance(requested, list) and isinstance(stored, list) and \
+            len(requested) == len(stored):
+        return [d for k, (a, b) in enumerate(zip(requested, stored))
+                for d in _differences(a, b, f"{prefix}.{k}")]
+    return [] if requested == stored else [(prefix, requested, stored)]
+
+
+def _complete(run_dir: Path) -> bool:
+    import h5py
+    with h5py.File(run_dir / "trajectory.h5", "r") as handle:
+        return bool(handle.attrs.get("complete", False))
+
+
+def _run_point(base: Path, overrides: list[str], run_dir: Path) -> str:
+    """Runs one point into run_dir, or continues what an earlier sweep left there: a
+    finished run of the same config is kept, an unfinished one resumed, a shorter one
+    extended (the sweep asked for a longer run.duration). Returns what it did."""
+    from .. import driver
+
+    if not (run_dir / "trajectory.h5").exists():
+        driver.run(base, run_dir, overrides, quiet=True)
+        return "ran"
+    requested = load_config(base, overrides)
+    stored = read_yaml(run_dir / "config.yaml")
+    differences = _differences(requested, stored)
+    if not differences:
+        if _complete(run_dir):
+            return "already done"
+        driver.resume(run_dir, quiet=True)
+        return "resumed"
+    if [key for key, _, _ in differences] == ["run.duration"] and \
+            requested["run"]["duration"] > stored["run"]["duration"]:
+        driver.resume(run_dir, quiet=True,
+                      overrides=[f"run.duration={requested['run']['duration']!r}"])
+        return f"extended from {stored['run']['duration']:g} s"
+    key, here, there = differences[0]
+    raise ConfigError(f"{run_dir} holds a run of another config ({key}: {there!r} there, "
+                      f"{here!r} in this sweep); remove it or sweep into another --out")
+
+
+def _describe(row: dict, observables) -> str:
+    values = [f"{name} {row[name]:.4g}" for name in observables
+              if isinstance(row.get(name), float)]
+    return ", ".join(values)
+
+
 def run_sweep(path: Path, out: Path | None = None, quiet: bool = True) -> Path | None:
     """Runs this rank's share of the grid; rank 0 (or the only process) writes
-    summary.csv and returns its path, other ranks return None."""
-    from .. import driver
+    summary.csv and returns its path, other ranks return None. A point an earlier sweep
+    into the same directory finished is measured again, not rerun; quiet=False shows a
+    progress bar over the points and one line per point on stderr."""
+    import time
+
+    from ..driver import progress_bar
     from postprocess import load_trajectory
 
     sweep = load_sweep(path)
@@ -114,21 +176,35 @@ def run_sweep(path: Path, out: Path | None = None, quiet: bool = True) -> Path |
         comm.Barrier()
     measures = _observables()
     rows = []
-    for index in range(rank, len(sweep["points"]), size):
+    mine = range(rank, len(sweep["points"]), size)
+    bar = progress_bar(len(mine), quiet=quiet, unit="point",
+                       desc=f"rank {rank}" if comm else "sweep")
+    for index in mine:
         point = sweep["points"][index]
         run_dir = out / f"point_{index:04d}"
         row = dict(point=index, rank=rank, run_dir=str(run_dir), **point)
+        label = ", ".join(f"{key}={value}" for key, value in point.items())
+        bar.set_postfix_str(label)
+        started = time.perf_counter()
         try:
-            driver.run(sweep["base"], run_dir, _overrides(sweep["fixed"], point), quiet=quiet)
+            how = _run_point(sweep["base"], _overrides(sweep["fixed"], point), run_dir)
             trajectory = load_trajectory(run_dir)
             for name in sweep["observables"]:
                 row[name] = measures[name](trajectory)
             row["status"] = "ok"
+            report = f"{how} in {time.perf_counter() - started:.1f} s: " \
+                     f"{_describe(row, sweep['observables'])}"
         except Exception as error:  # one failed point must not lose the others
             row["status"] = f"failed: {error}".replace("\n", " ")
             for name in sweep["observables"]:
                 row[name] = math.nan
+            report = row["status"]
         rows.append(row)
+        bar.update()
+        if not quiet:
+            bar.write(f"point {index + 1}/{len(sweep['points'])} ({label}): {report}",
+                      file=sys.stderr)
+    bar.close()
     if comm:
         gathered = comm.gather(rows, root=0)
         if rank != 0:
@@ -148,13 +224,26 @@ def run_sweep(path: Path, out: Path | None = None, quiet: bool = True) -> Path |
 
 
 def register(sub) -> None:
-    p = sub.add_parser("sweep", help="run a parameter grid over a base config (MPI-aware)")
+    p = sub.add_parser("sweep", help="run a parameter grid over a base config (MPI-aware); "
+                                     "a rerun keeps the points already done")
     p.add_argument("sweep", help="sweep file (YAML: base, parameters, set, observables)")
-    p.add_argument("--out", help="sweep directory (default runs/sweep-<name>)")
+    p.add_argument("--out", help="sweep directory (default: the sweep file's `out`, else "
+                                 "runs/sweep-<name>)")
+    p.add_argument("--quiet", action="store_true",
+                   help="print only summary.csv's path: no progress, no line per point")
     p.set_defaults(func=_main)
 
 
-def _main(args) -> None:
-    summary = run_sweep(Path(args.sweep), Path(args.out) if args.out else None)
-    if summary is not None:
-        print(summary)
+def _main(args) -> int:
+    summary = run_sweep(Path(args.sweep), Path(args.out) if args.out else None,
+                        quiet=args.quiet)
+    if summary is None:         # an MPI rank other than 0
+        return 0
+    print(summary)
+    with open(summary, newline="") as handle:
+        failed = [row for row in csv.DictReader(handle) if row["status"] != "ok"]
+    if failed:
+        print(f"granular: {len(failed)} point(s) failed, see {summary}; first: point "
+              f"{failed[0]['point']}: {failed[0]['status']}", file=sys.stderr)
+        return 1
+    return 0

@@ -263,11 +263,12 @@ def register(sub) -> None:
     p = sub.add_parser("compare", help="run a scene in granular and in LIGGGHTS/YADE; "
                                        "report.md + plots")
     p.add_argument("config", help="scene config (3D), e.g. configs/brazil_nut_3d.yaml")
-    p.add_argument("--peer", choices=["liggghts", "yade", "all"], default="all")
+    p.add_argument("--peer", choices=["liggghts", "yade", "all"], default="all",
+                   help="which penalty-DEM code to run beside granular")
     p.add_argument("--out", help="report directory (default runs/compare-<name>-<time>)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key (repeatable), e.g. "
                         "--set materials.0.youngs_modulus=5.0e+6 (floats with a dot)")
     p.add_argument("--timeout", type=float, default=3600.0,
-                   help="seconds each peer may run (default 3600)")
+                   help="seconds each peer may run")
     p.set_defaults(func=_compare_command)
