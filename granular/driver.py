@@ -134,7 +134,10 @@ def run(config_source, out: Path | None = None, overrides=(), quiet: bool = Fals
     sim = make_simulation(config, model, state)
     config["run"]["epsilon"] = sim.epsilon  # resolved: the default is derived from the radii
     write_config(out, config)
-    return _advance(config, out, sim, resume=None, quiet=quiet, started=started)
+    _advance(config, out, sim, resume=None, quiet=quiet)
+    if not quiet:
+        print(f"granular: {_summary(out, started)}", file=sys.stderr)
+    return out
 
 
 # what `granular resume DIR --set` may change: anything else would make the continued run
@@ -178,14 +181,17 @@ def resume(run_directory: Path, quiet: bool = False, overrides=()) -> Path:
     sim = make_simulation(config, model, state)
     sim.restore_warm_start(checkpoint["warm_keys"], checkpoint["warm_row_start"],
                            checkpoint["warm_impulse"], int(checkpoint["step_count"]))
-    return _advance(config, out, sim, resume=checkpoint, quiet=quiet, started=started)
+    _advance(config, out, sim, resume=checkpoint, quiet=quiet)
+    if not quiet:
+        print(f"granular: {_summary(out, started)}", file=sys.stderr)
+    return out
 
 
 def _total_steps(run_config: dict) -> int:
     return int(math.ceil(run_config["duration"] / run_config["step_size"] - 1e-9))
 
 
-def _advance(config, out: Path, sim: Simulation, resume, quiet: bool, started: float) -> Path:
+def _advance(config, out: Path, sim: Simulation, resume, quiet: bool) -> Path:
     run_cfg, output = config["run"], config["output"]
     h = run_cfg["step_size"]
     total_steps = _total_steps(run_cfg)
@@ -275,8 +281,6 @@ def _advance(config, out: Path, sim: Simulation, resume, quiet: bool, started: f
         pictures = plot_summary(out)
         if not quiet:
             print(f"pictures: {', '.join(str(p) for p in pictures)}", file=sys.stderr)
-    if not quiet:
-        print(f"granular: {_summary(out, started)}", file=sys.stderr)
     return out
 
 

@@ -387,21 +387,19 @@ def angle(**kwargs):
     return _ANGLES[key]
 
 
-def test_angle_of_repose_increases_with_the_rolling_coefficient(capsys):
+def test_angle_of_repose_increases_with_the_rolling_coefficient():
     angles = {mu_r: angle(rolling=mu_r) for mu_r in (0.0, 0.001, 0.003)}
-    with capsys.disabled():
-        print("\nangle of repose (2D, mu 0.6, r 1 cm) vs rolling mu_r [m]: "
-              + ", ".join(f"{k:g}: {v:.1f} deg" for k, v in angles.items()))
+    print("\nangle of repose (2D, mu 0.6, r 1 cm) vs rolling mu_r [m]: "     # shown with -s
+          + ", ".join(f"{k:g}: {v:.1f} deg" for k, v in angles.items()))
     values = list(angles.values())
     assert values[0] < values[1] < values[2]
     assert values[2] > values[0] + 10.0
 
 
-def test_cohesive_heap_stands_steeper_than_a_dry_one(capsys):
+def test_cohesive_heap_stands_steeper_than_a_dry_one():
     weight = 2500.0 * np.pi * 0.0095**2 * G
     dry, wet = angle(), angle(cohesion=6 * weight)
-    with capsys.disabled():
-        print(f"\nheap angle: dry {dry:.1f} deg, cohesion 6 m g {wet:.1f} deg")
+    print(f"\nheap angle: dry {dry:.1f} deg, cohesion 6 m g {wet:.1f} deg")     # shown with -s
     assert wet > dry + 5.0
 
 

@@ -87,3 +87,26 @@ def test_horizontal_drive_moves_along_the_first_axis():
                                     "amplitude": 0.01, "frequency": 2.0})
     assert np.all(model.walls.amplitude[:, 0] == 0.01)
     assert np.all(model.walls.amplitude[:, 1] == 0.0)
+
+
+@pytest.mark.parametrize("upper, radii, message", [
+    ([1.0, 1.0], [0.0, 0.0], "finite positive radius; the largest is 0 m"),
+    ([1.0, 1.0], [0.1, float("nan")], "finite positive radius"),
+    ([float("inf"), 1.0], [0.1], "region must be finite"),
+])
+def test_a_degenerate_lattice_is_a_clear_error_not_a_numpy_warning(upper, radii, message):
+    import warnings
+    from granular.scene.generators import lattice_fill
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match=message):
+            lattice_fill([0.0, 0.0], upper, radii)
+
+
+def test_a_lattice_in_a_huge_region_fills_one_row_without_overflow():
+    import warnings
+    from granular.scene.generators import lattice_fill
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sites = lattice_fill([0.0, 0.0], [1e300, 1.0], np.full(5, 0.1))
+    assert sites.shape == (5, 2) and np.all(sites[:, 1] == 0.1)

@@ -1,9 +1,10 @@
-# Shaking strength x friction for the 2D Brazil nut: 2 x 2 runs of 30 s each.
-# granular sweep configs/sweeps/brazil_nut_2d.yaml         (serial)
+# How the 2D Brazil nut's rise time depends on shaking strength and friction: 2 x 2 runs of
+# 100 s (50 shakes at 0.5 Hz), long enough for the intruder to surface at every point.
+# granular sweep configs/sweeps/brazil_nut_2d.yaml                (serial)
 # mpiexec -n 2 granular sweep configs/sweeps/brazil_nut_2d.yaml   (two ranks)
 base: ../brazil_nut_2d.yaml
 parameters:
-  drive.amplitude: [2.0, 3.0]
-  materials.0.friction: [0.3, 0.5]
-set: [run.duration=30.0, output.vtk=false]
+  drive.amplitude: [3.0, 4.0]          # Gamma = A (2 pi f)^2 / g = 3.0, 4.0
+  materials.0.friction: [0.5, 0.7]
+set: [run.duration=100.0, output.vtk=false, output.plots=false]
 observables: [rise_time, final_intruder_height, final_bed_height, packing_fraction]

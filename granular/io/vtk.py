@@ -19,68 +19,50 @@ name and are all axis aligned (at most one per side) form a box: each is drawn a
 clipped to the box; a side with no plane (an open top) extends to the bodies' extent seen so
 far. Any other plane is a square patch centred under the bodies and as wide as they spread.
 
-Each file is written to a temporary name, flushed to disk and renamed into place, and the
-.pvd is rewritten the same way after every frame, so a killed run leaves a readable
-collection of every frame it finished. The data arrays are base64-encoded little-endian
-binary (header_type UInt64), which ParaView, VTK, pyvista and meshio all read.
+The .vtu files are written by meshio (binary, uncompressed: zlib took 13x longer at 10^5
+bodies for 25 % less disk); this module writes only the small .pvd collection itself. Each
+file is written to a temporary name, flushed to disk and renamed into place, and the .pvd is
+rewritten the same way after every frame, so a killed run leaves a readable collection of
+every frame it finished.
 """
 from __future__ import annotations
 
-import base64
 import os
 import re
 import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
+import meshio
 import numpy as np
 
-VTK_VERTEX = 1
-VTK_LINE = 3
-VTK_QUAD = 9
-
-_VTK_TYPE = {np.dtype("<f8"): "Float64", np.dtype("<f4"): "Float32",
-             np.dtype("<i8"): "Int64", np.dtype("<i4"): "Int32", np.dtype("u1"): "UInt8"}
 _FRAME_FILE = re.compile(r"^(frame|walls)_(\d+)\.vtu$")
 
 
-# ---- XML pieces ---------------------------------------------------------------------------
-def _data_array(name: str, values: np.ndarray, dtype: str) -> str:
-    array = np.ascontiguousarray(values, dtype=np.dtype(dtype))
-    components = "" if array.ndim == 1 else f'NumberOfComponents="{array.shape[1]}" '
-    raw = array.tobytes()
-    payload = base64.b64encode(np.array([len(raw)], dtype="<u8").tobytes() + raw).decode()
-    return (f'<DataArray type="{_VTK_TYPE[array.dtype]}" Name="{name}" {components}'
-            f'format="binary">{payload}</DataArray>\n')
+def _temporary(path: Path) -> Path:
+    return path.with_name(f".{path.name}.tmp")
 
 
-def _unstructured_grid(points: np.ndarray, connectivity: np.ndarray, offsets: np.ndarray,
-                       cell_types: np.ndarray, point_data: dict, cell_data: dict) -> bytes:
-    parts = ['<?xml version="1.0"?>\n',
-             '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" '
-             'header_type="UInt64">\n<UnstructuredGrid>\n',
-             f'<Piece NumberOfPoints="{points.shape[0]}" NumberOfCells="{cell_types.shape[0]}">\n',
-             '<Points>\n', _data_array("Points", points, "<f8"), '</Points>\n',
-             '<Cells>\n', _data_array("connectivity", connectivity, "<i8"),
-             _data_array("offsets", offsets, "<i8"), _data_array("types", cell_types, "u1"),
-             '</Cells>\n']
-    for tag, data in (("PointData", point_data), ("CellData", cell_data)):
-        if data:
-            parts.append(f'<{tag}>\n')
-            parts.extend(_data_array(name, values, dtype) for name, (values, dtype)
-                         in data.items())
-            parts.append(f'</{tag}>\n')
-    parts.append('</Piece>\n</UnstructuredGrid>\n</VTKFile>\n')
-    return "".join(parts).encode()
+def _push_into_place(temporary: Path, path: Path) -> None:
+    """Flush a finished temporary file to disk, then rename it over `path`."""
+    with open(temporary, "rb+") as handle:
+        os.fsync(handle.fileno())
+    os.replace(temporary, path)
 
 
 def _write_atomically(path: Path, content: bytes) -> None:
-    """Write to a temporary file beside `path`, push it to disk, then rename it into place."""
-    temporary = path.with_name(f".{path.name}.tmp")
-    with open(temporary, "wb") as handle:
-        handle.write(content)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(temporary, path)
+    temporary = _temporary(path)
+    temporary.write_bytes(content)
+    _push_into_place(temporary, path)
+
+
+def _write_vtu(path: Path, points: np.ndarray, cell_type: str, cells: np.ndarray,
+               point_data: dict | None = None, cell_data: dict | None = None) -> None:
+    """One UnstructuredGrid of a single cell type (meshio's names: vertex, line, quad)."""
+    mesh = meshio.Mesh(points, [(cell_type, cells)], point_data=point_data or {},
+                       cell_data={name: [values] for name, values in (cell_data or {}).items()})
+    temporary = _temporary(path)
+    meshio.write(temporary, mesh, file_format="vtu", binary=True, compression=None)
+    _push_into_place(temporary, path)
 
 
 # ---- conversions --------------------------------------------------------------------------
@@ -314,31 +296,27 @@ class VTKWriter:
             raise ValueError(f"state has positions of shape {state.position.shape}, the model "
                              f"({n} bodies in {self.dim}D) needs {(n, self.dim)}")
         point_data = {
-            "radius": (self.radius, "<f8"),
-            "velocity": (pad3(state.velocity), "<f8"),
-            "angular_velocity": (spin3(state.angular_velocity), "<f8"),
-            "orientation": (quaternion(state.orientation), "<f8"),
-            "body_id": (self.body_id, "<i8"),
-            "species": (self.species, "<i4"),
-            "mass": (self.mass, "<f8"),
+            "radius": self.radius,
+            "velocity": pad3(state.velocity),
+            "angular_velocity": spin3(state.angular_velocity),
+            "orientation": quaternion(state.orientation),
+            "body_id": self.body_id,
+            "species": self.species,
+            "mass": self.mass,
         }
         frame_file = f"frame_{index:05d}.vtu"
-        _write_atomically(self.directory / frame_file, _unstructured_grid(
-            pad3(state.position), self.body_id, self.body_id + 1,
-            np.full(n, VTK_VERTEX, np.uint8), point_data, {}))
+        _write_vtu(self.directory / frame_file, pad3(state.position), "vertex",
+                   self.body_id.reshape(-1, 1), point_data=point_data)
         walls_file = None
         if self.surfaces is not None:
             points, cells = self.surfaces.patches(wall_points, np.asarray(state.position, float),
                                                   self.radius)
-            k = cells.shape[1]
-            cell_data = {"wall_id": (np.arange(cells.shape[0]), "<i4"),
-                         "group_id": (self.surfaces.group_id, "<i4"),
-                         "normal": (pad3(self.surfaces.normal), "<f8")}
+            cell_data = {"wall_id": np.arange(cells.shape[0], dtype=np.int32),
+                         "group_id": self.surfaces.group_id,
+                         "normal": pad3(self.surfaces.normal)}
             walls_file = f"walls_{index:05d}.vtu"
-            _write_atomically(self.directory / walls_file, _unstructured_grid(
-                points, cells.ravel(), k * np.arange(1, cells.shape[0] + 1),
-                np.full(cells.shape[0], VTK_LINE if k == 2 else VTK_QUAD, np.uint8), {},
-                cell_data))
+            _write_vtu(self.directory / walls_file, points,
+                       "line" if cells.shape[1] == 2 else "quad", cells, cell_data=cell_data)
         self._entries.append((float(time), frame_file, walls_file))
         self._write_pvd()
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -201,9 +202,11 @@ def plot_comparison(runs: list[CodeRun], out: Path, config: dict) -> list[Path]:
 
 
 def compare(config_source, peers: list[str], out: Path | None = None, overrides=(),
-            timeout: float = 600.0, log=print) -> Path:
+            timeout: float = 600.0, log=print, progress: bool = False) -> Path:
     """Runs granular and each peer on the config; writes out/report.md, plots, and each code's
-    run under out/<code>/. Returns out."""
+    run under out/<code>/. Returns out. progress=True: a bar over the codes on stderr."""
+    from ..driver import progress_bar
+
     config = load_config(config_source, overrides)
     out = Path(out) if out else Path("runs") / f"compare-{config['name']}-" \
         f"{time.strftime('%Y%m%d-%H%M%S')}"
@@ -214,11 +217,17 @@ def compare(config_source, peers: list[str], out: Path | None = None, overrides=
         raise PeerError("; ".join(f"{name} not installed: {PEERS[name].INSTALL}"
                                   for name in missing))
     runs = []
+    bar = progress_bar(1 + len(peers), quiet=not progress, unit="code")
+    bar.set_description("granular")
     log(f"granular: h = {config['run']['step_size']:g} s ...")
     runs.append(run_granular(config, out / "granular"))
+    bar.update()
     for name in peers:
+        bar.set_description(name)
         log(f"{name}: dt = {scene.time_step:.4g} s, {scene.total_steps} steps ...")
         runs.append(run_peer(name, scene, out / name, timeout))
+        bar.update()
+    bar.close()
     for r in runs:
         r.observables = summarize(r.trajectory, config)
     plots = plot_comparison(runs, out, config)
@@ -252,9 +261,11 @@ def write_report(out: Path, config: dict, scene: PeerScene, runs: list[CodeRun],
 
 
 def _compare_command(args) -> None:
+    from tqdm import tqdm
+
     peers = list(PEERS) if args.peer == "all" else [args.peer]
     out = compare(args.config, peers, args.out, args.set, args.timeout,
-                  log=lambda text: print(text, flush=True))
+                  log=lambda text: tqdm.write(text, file=sys.stdout), progress=True)
     print((out / "report.md").read_text())
     print(f"wrote {out}")
 

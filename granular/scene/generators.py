@@ -81,7 +81,14 @@ def lattice_fill(lower, upper, radii, spacing_factor=1.05, obstacles_x=None, obs
     spacing = 2.0 * r_max * spacing_factor
     obstacles_x = np.zeros((0, dim)) if obstacles_x is None else np.asarray(obstacles_x)
     obstacles_r = np.zeros(0) if obstacles_r is None else np.asarray(obstacles_r)
-    counts = np.floor((upper[:-1] - lower[:-1] - 2 * r_max) / spacing).astype(int) + 1
+    if not (np.all(np.isfinite(radii)) and r_max > 0):
+        raise ValueError(f"a lattice needs bodies of finite positive radius; the largest is "
+                         f"{r_max:g} m")
+    if not np.all(np.isfinite(upper - lower)):
+        raise ValueError(f"the lattice's region must be finite; got {lower} .. {upper}")
+    # no row needs more than n sites: a wider region only leaves them unused
+    counts = np.minimum(np.floor((upper[:-1] - lower[:-1] - 2 * r_max) / spacing), n - 1) \
+        .astype(int) + 1
     if np.any(counts < 1):
         raise ValueError(f"the region is narrower than one body (diameter {2 * r_max:g} m)")
     sites = []
