@@ -9,22 +9,15 @@ import yaml
 from granular import driver
 from granular.cli import main
 from granular.config import ConfigError, load_config
+from test_driver import small_config
 
 
 def scene(intruder_height=0.15, **run):
-    """A 2D bed of 30 small disks (r 4-5 cm) in a shaken box and an intruder of r = 15 cm."""
-    return {
-        "dim": 2,
-        "materials": [{"name": "default", "friction": 0.4, "density": 1.0}],
-        "bodies": [{"kind": "single", "position": [0.5, intruder_height], "radius": 0.15},
-                   {"kind": "lattice", "count": 30,
-                    "size": {"distribution": "uniform", "min": 0.04, "max": 0.05}}],
-        "container": {"kind": "box", "lower": [0, 0], "upper": [1, 2]},
-        "drive": {"kind": "sinusoidal", "gamma": 2.0, "frequency": 5.0},
-        "run": {"step_size": 0.005, "duration": 0.3, **run},
-        "output": {"frame_interval": 0.025, "checkpoint_frames": 2, "vtk": False,
-                   "plots": False},
-    }
+    """test_driver's shaken bed of 30 small disks (r 4-5 cm) and an intruder of r = 15 cm at
+    the given height."""
+    config = small_config(**run)
+    config["bodies"][0]["position"] = [0.5, intruder_height]
+    return config
 
 
 def summary_line(capsys) -> str:
