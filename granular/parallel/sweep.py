@@ -192,8 +192,8 @@ def run_sweep(path: Path, out: Path | None = None, quiet: bool = True) -> Path |
             for name in sweep["observables"]:
                 row[name] = measures[name](trajectory)
             row["status"] = "ok"
-            report = f"{how} in {time.perf_counter() - started:.1f} s: " \
-                     f"{_describe(row, sweep['observables'])}"
+            took = "" if how == "already done" else f" in {time.perf_counter() - started:.1f} s"
+            report = f"{how}{took}: {_describe(row, sweep['observables'])}"
         except Exception as error:  # one failed point must not lose the others
             row["status"] = f"failed: {error}".replace("\n", " ")
             for name in sweep["observables"]:
