@@ -86,16 +86,18 @@ def progress_bar(total: int, initial: int = 0, quiet: bool = False, unit: str = 
                 disable=True if quiet else None, dynamic_ncols=True, mininterval=0.25)
 
 
-def intruder_headline(trajectory) -> str | None:
-    """The Brazil-nut observable of a run with one body distinctly larger than the rest
-    (1.5x the next radius): when it surfaced (postprocess.rise_time), or that it has not;
-    None for any other scene."""
+def has_intruder(radius: np.ndarray) -> bool:
+    """One body distinctly larger than the rest (1.5x the next radius): a Brazil-nut scene."""
+    radii = np.sort(radius)
+    return radii.size >= 3 and radii[-1] >= 1.5 * radii[-2]
+
+
+def intruder_headline(trajectory) -> str:
+    """The Brazil-nut observable: when the intruder surfaced (postprocess.rise_time), or
+    that it has not."""
     import postprocess as pp
     from postprocess.observables import shake_period
 
-    radii = np.sort(trajectory.radius)
-    if radii.size < 3 or radii[-1] < 1.5 * radii[-2] or trajectory.frame_count < 2:
-        return None
     rise = pp.rise_time(trajectory)
     if not np.isfinite(rise):
         return f"the intruder has not surfaced by t = {trajectory.time[-1]:.4g} s"
@@ -104,21 +106,20 @@ def intruder_headline(trajectory) -> str | None:
     return f"the intruder surfaced at t = {rise:.3g} s{shakes}"
 
 
-def _summary(out: Path, started: float) -> str:
-    """One line for the end of a run: steps taken and solved, wall time, the headline."""
+def _summary(out: Path, sim: Simulation, first_step: int, started: float) -> str:
+    """One line for the end of a run: the steps this command took and how many were solved,
+    its wall time and, for a Brazil-nut scene, the intruder's rise."""
     from postprocess import load_trajectory
 
-    trajectory = load_trajectory(out)
-    solved = trajectory.steps.get("solved", np.zeros(0))
-    unsolved = int(np.count_nonzero(solved == 0))
+    unsolved = sum(not stats.solved for stats in sim.history)
     solved_text = "all solved" if unsolved == 0 else \
         f"{unsolved} not solved (their status is in log.jsonl)"
-    parts = [f"{solved.size} steps to t = {trajectory.time[-1]:.4g} s, {solved_text}, in "
-             f"{time.perf_counter() - started:.1f} s"]
-    headline = intruder_headline(trajectory)
-    if headline:
-        parts.append(headline)
-    return "; ".join(parts)
+    resumed = f" (resumed at step {first_step})" if first_step else ""
+    line = (f"{len(sim.history)} steps{resumed} to t = {sim.state.time:.4g} s, {solved_text}, "
+            f"in {time.perf_counter() - started:.1f} s")
+    if has_intruder(sim.model.radius):
+        line += "; " + intruder_headline(load_trajectory(out))
+    return line
 
 
 def run(config_source, out: Path | None = None, overrides=(), quiet: bool = False) -> Path:
@@ -136,7 +137,7 @@ def run(config_source, out: Path | None = None, overrides=(), quiet: bool = Fals
     write_config(out, config)
     _advance(config, out, sim, resume=None, quiet=quiet)
     if not quiet:
-        print(f"granular: {_summary(out, started)}", file=sys.stderr)
+        print(f"granular: {_summary(out, sim, 0, started)}", file=sys.stderr)
     return out
 
 
@@ -183,7 +184,7 @@ def resume(run_directory: Path, quiet: bool = False, overrides=()) -> Path:
                            checkpoint["warm_impulse"], int(checkpoint["step_count"]))
     _advance(config, out, sim, resume=checkpoint, quiet=quiet)
     if not quiet:
-        print(f"granular: {_summary(out, started)}", file=sys.stderr)
+        print(f"granular: {_summary(out, sim, steps_done, started)}", file=sys.stderr)
     return out
 
 

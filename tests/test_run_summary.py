@@ -22,7 +22,7 @@ def scene(intruder_height=0.15, **run):
 
 def summary_line(capsys) -> str:
     lines = [line for line in capsys.readouterr().err.splitlines()
-             if line.startswith("granular: ") and " steps to t = " in line]
+             if line.startswith("granular: ") and " to t = " in line]
     assert len(lines) == 1, lines
     return lines[0]
 
@@ -75,10 +75,12 @@ def test_resume_of_a_finished_run_says_so_and_changes_nothing(tmp_path, capsys):
     assert (out / "trajectory.h5").read_bytes() == before
 
 
-def test_an_extended_run_equals_the_longer_run(tmp_path):
+def test_an_extended_run_equals_the_longer_run(tmp_path, capsys):
     longer = driver.run(scene(duration=0.4), tmp_path / "longer", quiet=True)
     out = driver.run(scene(duration=0.3), tmp_path / "extended", quiet=True)
-    assert main(["resume", str(out), "--set", "run.duration=0.4", "--quiet"]) == 0
+    assert main(["resume", str(out), "--set", "run.duration=0.4"]) == 0
+    assert summary_line(capsys).startswith(
+        "granular: 20 steps (resumed at step 60) to t = 0.4 s, all solved, in ")
     with h5py.File(longer / "trajectory.h5") as a, h5py.File(out / "trajectory.h5") as b:
         assert b.attrs["complete"]
         for name in ("time", "position", "velocity", "angular_velocity", "steps/iterations"):
