@@ -90,9 +90,11 @@ def test_horizontal_drive_moves_along_the_first_axis():
 
 
 @pytest.mark.parametrize("upper, radii, message", [
-    ([1.0, 1.0], [0.0, 0.0], "finite positive radius; the largest is 0 m"),
-    ([1.0, 1.0], [0.1, float("nan")], "finite positive radius"),
+    ([1.0, 1.0], [0.0, 0.0], "finite spacing .* got radius 0 m"),
+    ([1.0, 1.0], [0.1, float("nan")], "finite spacing"),
+    ([1.0, 1.0], [1e308], "finite spacing .* got radius 1e\\+308 m"),
     ([float("inf"), 1.0], [0.1], "region must be finite"),
+    ([1e308, 1.0], [0.1], "region must be finite"),
 ])
 def test_a_degenerate_lattice_is_a_clear_error_not_a_numpy_warning(upper, radii, message):
     import warnings
@@ -100,7 +102,7 @@ def test_a_degenerate_lattice_is_a_clear_error_not_a_numpy_warning(upper, radii,
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         with pytest.raises(ValueError, match=message):
-            lattice_fill([0.0, 0.0], upper, radii)
+            lattice_fill([-1e308 if upper[0] == 1e308 else 0.0, 0.0], upper, radii)
 
 
 def test_a_lattice_in_a_huge_region_fills_one_row_without_overflow():
@@ -110,3 +112,11 @@ def test_a_lattice_in_a_huge_region_fills_one_row_without_overflow():
         warnings.simplefilter("error")
         sites = lattice_fill([0.0, 0.0], [1e300, 1.0], np.full(5, 0.1))
     assert sites.shape == (5, 2) and np.all(sites[:, 1] == 0.1)
+
+
+def test_a_radius_whose_mass_underflows_names_the_body_group():
+    from pathlib import Path
+    config = load_config(Path(__file__).parents[1] / "configs" / "brazil_nut_2d.yaml",
+                         ["bodies.0.radius=1e-132"])
+    with pytest.raises(ConfigError, match="^bodies.0: "):
+        build_scene(config).build()

@@ -63,7 +63,10 @@ def build_scene(config: dict) -> Scene:
             except ValueError as error:
                 raise ConfigError(f"{key}: {error}") from None
         velocity = None if group["velocity"] is None else np.array(group["velocity"])
-        scene.add_bodies(positions, radii, velocity, material=group["material"])
+        try:            # e.g. a radius so small that the mass or inertia underflows to 0
+            scene.add_bodies(positions, radii, velocity, material=group["material"])
+        except ValueError as error:
+            raise ConfigError(f"{key}: {error}") from None
         placed_x = np.vstack([placed_x, positions])
         placed_r = np.concatenate([placed_r, radii])
 

@@ -78,13 +78,15 @@ def lattice_fill(lower, upper, radii, spacing_factor=1.05, obstacles_x=None, obs
     dim = lower.shape[0]
     n = radii.shape[0]
     r_max = radii.max()
-    spacing = 2.0 * r_max * spacing_factor
+    with np.errstate(over="ignore", invalid="ignore"):   # overflow is refused just below
+        spacing = 2.0 * r_max * spacing_factor
+        extent = upper - lower
     obstacles_x = np.zeros((0, dim)) if obstacles_x is None else np.asarray(obstacles_x)
     obstacles_r = np.zeros(0) if obstacles_r is None else np.asarray(obstacles_r)
-    if not (np.all(np.isfinite(radii)) and r_max > 0):
-        raise ValueError(f"a lattice needs bodies of finite positive radius; the largest is "
-                         f"{r_max:g} m")
-    if not np.all(np.isfinite(upper - lower)):
+    if not (np.all(np.isfinite(radii)) and r_max > 0 and np.isfinite(spacing)):
+        raise ValueError(f"a lattice needs a finite spacing 2 r spacing_factor > 0; got "
+                         f"radius {r_max:g} m, spacing_factor {spacing_factor:g}")
+    if not np.all(np.isfinite(extent)):
         raise ValueError(f"the lattice's region must be finite; got {lower} .. {upper}")
     # no row needs more than n sites: a wider region only leaves them unused
     counts = np.minimum(np.floor((upper[:-1] - lower[:-1] - 2 * r_max) / spacing), n - 1) \
