@@ -125,7 +125,7 @@ SOLVER = Section("solver", "The QP solver of eq. (16).", [
     Field("name", "choice", "osqp: OSQP on the polyhedral QP (eq. 16); dual: matrix-free "
           "accelerated projected gradient on its dual (eq. 16 or 18, large scenes); clarabel: "
           "interior point (eq. 16 or 18, the accuracy reference)", "osqp",
-          choices=("osqp", "dual", "clarabel")),
+          choices=("osqp", "dual", "clarabel", "gauss_seidel")),
     Field("tolerance", "float", "absolute and relative tolerance", 1e-6, minimum=0,
           exclusive_minimum=True),
     Field("max_iterations", "int", "iteration limit (an unsolved step is retried with 10x)",

@@ -1,0 +1,220 @@
+"""The projected Gauss-Seidel solver (qp/gauss_seidel.py) against Clarabel on the same QPs,
+its exact local solve against a brute-force small problem, stacks, warm starts, the failure
+policy and the coloured parallel sweep."""
+import numpy as np
+import pytest
+
+import granular
+from granular import Scene, Simulation, SimulationError
+from granular.qp import ClarabelSolver, ContactQP, GaussSeidelSolver, contact_residuals
+from solver_helpers import Capture, captured_qp, objective
+from scenes import sliding_on_floor
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("cone", ["polyhedral", "exact"])
+def test_gauss_seidel_matches_clarabel(dim, cone):
+    """Same QP (eq. 16 or 18): equal objective, the common residual small, the multipliers in
+    K (they need not equal Clarabel's: facet multipliers are not unique)."""
+    qp, warm_x, warm_impulse, _ = captured_qp(dim, cone)
+    reference = ClarabelSolver(tolerance=1e-10).solve(qp, warm_x, warm_impulse)
+    result = GaussSeidelSolver(tolerance=1e-9, max_iterations=3000).solve(
+        qp, warm_x, np.zeros(qp.n_rows))
+    assert reference.solved and result.solved
+    assert objective(qp, result.x) == pytest.approx(objective(qp, reference.x), rel=1e-7)
+    measures = contact_residuals(qp, result.x, result.impulse)
+    assert measures["relative"] < 1e-8
+    assert measures["stationarity"] < 1e-12 * np.abs(qp.q).max()   # x = A^T gamma - q
+    assert result.residual == pytest.approx(measures["relative"])
+    if cone == "exact":
+        blocks = np.diff(qp.row_start)
+        starts = qp.row_start[:-1][blocks > 1]
+        gamma_t = np.hypot(result.impulse[starts + 1],
+                           result.impulse[starts + 2] if dim == 3 else 0.0)
+        mu = qp.mu[: blocks.shape[0]][blocks > 1]
+        assert np.all(gamma_t <= mu * result.impulse[starts] * (1 + 1e-12) + 1e-300)
+    if cone == "polyhedral":
+        assert np.all(result.impulse >= 0.0)
+
+
+def one_contact_qp(block, lower, q, mu):
+    """A ContactQP of one contact whose rows are `block` (dense): the whole problem is then
+    the local problem, which the local solve must answer exactly in one sweep."""
+    rows, n_vars = block.shape
+    csc = __import__("scipy.sparse", fromlist=["csc_matrix"]).csc_matrix(block)
+    csc.sort_indices()
+    return ContactQP(n_vars, rows, csc.indptr.astype(np.int64), csc.indices.astype(np.int64),
+                     csc.data.astype(float), np.asarray(q, float), np.asarray(lower, float),
+                     np.array([0, rows], np.int64), False, "exact", np.array([mu]))
+
+
+def sphere_pair_block(rng, dim):
+    """The exact-cone rows [n; t1; t2] of two spheres (radii, masses random), mass-scaled as
+    in qp/_kernels.fill_csc_exact: W = B B^T = diag(a, b, b), b = a (1 + m R^2 / I) summed."""
+    from granular.qp._kernels import tangent_basis
+    normal = rng.normal(size=(1, dim))
+    normal /= np.linalg.norm(normal)
+    t1, t2 = np.zeros(3), np.zeros(3)
+    tangent_basis(normal, 0, t1, t2)
+    n = normal[0]
+    rot = 1 if dim == 2 else 3
+    ndof = dim + rot
+    block = np.zeros((dim, 2 * ndof))
+    tangents = [t1[:dim]] + ([t2] if dim == 3 else [])
+    cross = [np.array([1.0])] if dim == 2 else [t2, -t1]
+    for body, sign in ((0, 1.0), (1, -1.0)):
+        radius, mass = rng.uniform(0.5, 2.0), rng.uniform(0.5, 3.0)
+        inertia = (0.5 if dim == 2 else 0.4) * mass * radius ** 2
+        lin = slice(body * ndof, body * ndof + dim)
+        ang = slice(body * ndof + dim, (body + 1) * ndof)
+        block[0, lin] = sign * n / np.sqrt(mass)
+        for k, (t, nxt) in enumerate(zip(tangents, cross)):
+            block[k + 1, lin] = sign * t / np.sqrt(mass)
+            block[k + 1, ang] = -radius * nxt / np.sqrt(inertia)
+    return block
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("shape", ["spheres", "general"])
+def test_local_solve_is_exact(dim, shape):
+    """One contact, many random loads: one sweep gives Clarabel's answer of the small
+    cone problem (the closed form for two spheres, W = diag(a, b, b); the projected-gradient
+    solve for a general block). Sticking, sliding and separating cases all occur."""
+    rng = np.random.default_rng(7)
+    regimes = set()
+    for _ in range(40):
+        if shape == "spheres":
+            block = sphere_pair_block(rng, dim)
+            w = block @ block.T
+            assert np.allclose(w, np.diag(np.diag(w)), atol=1e-12)
+            assert w[1, 1] == pytest.approx(w[-1, -1])
+            assert w[1, 1] / w[0, 0] == pytest.approx(3.5 if dim == 3 else 3.0)
+        else:
+            block = rng.normal(size=(dim, 2 * dim + 2))
+        mu = rng.uniform(0.1, 1.0)
+        q = rng.normal(size=block.shape[1])
+        lower = rng.normal(size=dim) * 0.5
+        qp = one_contact_qp(block, lower, q, mu)
+        result = GaussSeidelSolver(tolerance=1e-300, max_iterations=1, retry_factor=0).solve(
+            qp, np.zeros(qp.n_vars), np.zeros(dim))
+        # exact: the local cone complementarity conditions hold to round-off
+        gamma = result.impulse
+        velocity = block @ (block.T @ gamma - q) - lower
+        measures = contact_residuals(qp, block.T @ gamma - q, gamma)
+        assert measures["natural_map"] < 1e-11 * (np.abs(velocity).max() + np.abs(q).max())
+        assert measures["cone"] < 1e-12 * np.abs(q).max()
+        assert np.linalg.norm(gamma[1:]) <= mu * gamma[0] * (1 + 1e-12) + 1e-300
+        # and agree with the interior point to its accuracy
+        reference = ClarabelSolver(tolerance=1e-10).solve(qp, np.zeros(qp.n_vars),
+                                                          np.zeros(dim))
+        assert reference.solved
+        scale = max(np.abs(reference.impulse).max(), 1e-3)
+        assert np.abs(result.impulse - reference.impulse).max() < 1e-4 * scale
+        regimes.add("open" if gamma[0] < 1e-9 else
+                    "slide" if np.linalg.norm(gamma[1:]) > mu * gamma[0] * (1 - 1e-9)
+                    else "stick")
+    assert regimes == {"open", "slide", "stick"}
+
+
+def test_euclidean_projection_after_a_w_step_is_wrong():
+    """Why the local solve scales the cone: a W^-1 step followed by a plain projection on the
+    Coulomb cone is not the local minimiser when the contact slides (b = 3.5 a)."""
+    rng = np.random.default_rng(3)
+    from granular.qp._dual_kernels import project
+    mismatched = 0
+    for _ in range(20):
+        block = sphere_pair_block(rng, 3)
+        mu = 0.3
+        q = rng.normal(size=block.shape[1])
+        qp = one_contact_qp(block, np.zeros(3), q, mu)
+        exact = GaussSeidelSolver(tolerance=1e-300, max_iterations=1, retry_factor=0).solve(
+            qp, np.zeros(qp.n_vars), np.zeros(3)).impulse
+        w = block @ block.T
+        naive = -np.linalg.solve(w, block @ (-q))
+        project(naive, naive, np.array([0, 3]), np.array([mu]), True)
+        if np.linalg.norm(exact[1:]) > mu * exact[0] * (1 - 1e-9) and exact[0] > 0:
+            mismatched += np.abs(naive - exact).max() > 1e-3 * np.abs(exact).max()
+    assert mismatched > 0
+
+
+def stack(n_bodies, dim=3, r=0.01, friction=0.5):
+    """A column of n touching spheres on a floor."""
+    scene = Scene(dim=dim)
+    scene.add_material("default", friction=friction)
+    for k in range(n_bodies):
+        p = np.zeros(dim)
+        p[-1] = r + 2 * r * k
+        scene.add_body(p, r)
+    normal = np.zeros(dim)
+    normal[-1] = 1.0
+    scene.add_plane(np.zeros(dim), normal)
+    return scene.build()
+
+
+@pytest.mark.parametrize("cone", ["polyhedral", "exact"])
+def test_tall_stack_rests_warm_started(cone):
+    """20 spheres on a floor: the load of the whole column must reach the floor contact each
+    step. Cold, that takes O(n^2) sweeps (Gauss-Seidel on the chain's Laplacian); warm-started
+    from the step before, a small fraction of that. The column stays, the floor carries it."""
+    model, state = stack(20)
+    sim = Simulation(model, state, 1e-3, solver=GaussSeidelSolver(max_iterations=5000),
+                     cone=cone, on_unsolved="raise")
+    sim.run(30)
+    cold = sim.history[0].iterations
+    assert cold > 500
+    assert max(s.iterations for s in sim.history[-20:]) <= cold / 5
+    assert np.abs(state.velocity).max() < 1e-2 * 9.81e-3    # h g = 9.81e-3 m/s
+    floor = np.flatnonzero(sim.contacts.body_b < 0)
+    assert floor.size == 1
+    rows = slice(sim.assembler.row_start[floor[0]], sim.assembler.row_start[floor[0] + 1])
+    weight = model.mass.sum() * 9.81 * 1e-3     # the floor's impulse per step
+    assert sim.impulse[rows].sum() == pytest.approx(weight, rel=1e-2)
+
+
+def test_failure_policy_retries_then_reports():
+    """Short of the tolerance after max_iterations sweeps: retry_factor x more; still short,
+    status max iterations with the residual in the detail, and the stepper raises."""
+    qp, warm_x, _, _ = captured_qp(3, n=200, steps=6)
+    result = GaussSeidelSolver(tolerance=1e-14, max_iterations=2, retry_factor=3).solve(
+        qp, warm_x, np.zeros(qp.n_rows))
+    assert not result.solved
+    assert result.iterations == 2 + 6
+    assert result.status == "max iterations"
+    assert "sweeps" in result.detail
+    retried = GaussSeidelSolver(tolerance=1e-6, max_iterations=2, retry_factor=500).solve(
+        qp, warm_x, np.zeros(qp.n_rows))
+    assert retried.solved and retried.iterations > 2
+    model, state = granular.settled_pile(3, 60).build()
+    sim = Simulation(model, state, 1e-3, solver=GaussSeidelSolver(
+        tolerance=1e-14, max_iterations=1, retry_factor=1), on_unsolved="raise")
+    with pytest.raises(SimulationError, match="not solved"):
+        sim.run(3)
+
+
+@pytest.mark.parametrize("cone", ["polyhedral", "exact"])
+def test_coloured_parallel_sweep_agrees(cone):
+    """The colour-by-colour prange sweep solves the same problem: no two contacts of one
+    colour share a body, and the answer matches the serial sweep to the tolerance."""
+    qp, warm_x, warm_impulse, _ = captured_qp(3, cone, n=200, steps=6)
+    serial = GaussSeidelSolver(tolerance=1e-8, max_iterations=3000).solve(
+        qp, warm_x, warm_impulse)
+    solver = GaussSeidelSolver(tolerance=1e-8, max_iterations=3000, parallel=True)
+    parallel = solver.solve(qp, warm_x, warm_impulse)
+    assert serial.solved and parallel.solved
+    assert solver.last_colours >= 2
+    assert objective(qp, parallel.x) == pytest.approx(objective(qp, serial.x), rel=1e-7)
+    assert parallel.residual < 1e-6
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("cone", ["polyhedral", "exact"])
+def test_slide_to_roll_with_gauss_seidel(dim, cone):
+    """A sphere (disk) set down sliding ends rolling at 5/7 (2/3) of its speed."""
+    mu, v0, r, h = 0.2, 1.0, 0.1, 1e-3
+    model, state = sliding_on_floor(dim, mu, v0, r)
+    sim = Simulation(model, state, step_size=h, solver=GaussSeidelSolver(tolerance=1e-10),
+                     cone=cone, on_unsolved="raise")
+    sim.run(400)
+    k = 0.5 if dim == 2 else 0.4
+    assert state.velocity[0, 0] / v0 == pytest.approx(1.0 / (1.0 + k), rel=1e-6)
+    assert abs(state.position[0, -1] - r) < 1e-8
