@@ -157,7 +157,8 @@ def test_tall_stack_rests_warm_started(cone):
     step. Cold, that takes O(n^2) sweeps (Gauss-Seidel on the chain's Laplacian); warm-started
     from the step before, a small fraction of that. The column stays, the floor carries it."""
     model, state = stack(20)
-    sim = Simulation(model, state, 1e-3, solver=GaussSeidelSolver(max_iterations=5000),
+    sim = Simulation(model, state, 1e-3, solver=GaussSeidelSolver(tolerance=1e-3,
+                                                                  max_iterations=5000),
                      cone=cone, on_unsolved="raise")
     sim.run(30)
     cold = sim.history[0].iterations

@@ -41,9 +41,9 @@ from .solver import SolveResult, SolveStatus, free_flight
 
 @dataclass
 class GaussSeidelSettings:
-    tolerance: float = 1e-3      # relative to v_load (module docstring)
-    max_iterations: int = 200    # sweeps
-    retry_factor: int = 5
+    tolerance: float = 1e-2      # relative to v_load (module docstring)
+    max_iterations: int = 300    # sweeps
+    retry_factor: int = 2
     local_passes: int = 20       # row passes of a polyhedral contact's local solve
     parallel: bool = False       # colour the contacts and sweep each colour with prange
 
