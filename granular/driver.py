@@ -14,7 +14,7 @@ import numpy as np
 import yaml
 
 from .config import ConfigError, load_config
-from .integrate import Simulation, SimulationError
+from .integrate import Simulation, SimulationError, StepSettings
 from .io.checkpoint import read_checkpoint, write_checkpoint
 from .io.hdf5 import TrajectoryWriter
 from .io.step_log import StepLog
@@ -36,15 +36,19 @@ def make_simulation(config: dict, model, state) -> Simulation:
     solver_config = run["solver"]
     solver = solver_by_name(solver_config["name"], solver_config["tolerance"],
                             solver_config["max_iterations"])
+    return Simulation(model, state, solver=solver, settings=step_settings(run))
+
+
+def step_settings(run: dict) -> StepSettings:
+    """The stepper's settings from the config's run section."""
     domain = run["domain"]
-    return Simulation(model, state, step_size=run["step_size"], epsilon=run["epsilon"],
-                      cone_facets=run["cone_facets"], cone=run["cone"], solver=solver,
-                      on_unsolved=run["on_unsolved"],
-                      max_recovery_speed=run["max_recovery_speed"],
-                      adaptive_epsilon=run["adaptive_epsilon"],
-                      domain=None if domain["lower"] is None else (domain["lower"],
-                                                                   domain["upper"]),
-                      fallback_solver=None if solver_config["fallback"] == "none" else "auto")
+    return StepSettings(
+        step_size=run["step_size"], epsilon=run["epsilon"], cone=run["cone"],
+        cone_facets=run["cone_facets"], max_recovery_speed=run["max_recovery_speed"],
+        adaptive_epsilon=run["adaptive_epsilon"],
+        domain=None if domain["lower"] is None else (domain["lower"], domain["upper"]),
+        on_unsolved=run["on_unsolved"],
+        fallback_solver=None if run["solver"]["fallback"] == "none" else "auto")
 
 
 def default_run_directory(config: dict) -> Path:

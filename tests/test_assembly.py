@@ -28,15 +28,13 @@ def touching_scene(dim, rng, friction=0.4, moving=True):
 
 def assembled(model, state, h=1e-3, cone_facets=8, eps=0.05):
     sim = granular.Simulation(model, state, step_size=h, epsilon=eps, cone_facets=cone_facets)
-    walls = sim.effects.get("kinematic_walls")
-    wall_point = walls.points(0.0) if walls else model.walls.point
-    wall_velocity = walls.velocity(0.0, h) if walls else np.zeros((model.walls.count, model.dim))
+    wall_point, wall_velocity = sim._wall_motion(0.0)
     start, partners = sim.cell_list.update(state.position, eps)
     contacts = sim.contact_finder.find(model, state.position, eps, start, partners, wall_point,
                                         np.zeros(model.walls.count))
     v = state.generalized_velocity()
     force = np.zeros_like(v)
-    sim.effects["gravity"].add_forces(0.0, force)
+    sim.effects["gravity"].body_forces(None, force)
     momentum = sim.mass_diagonal * v + h * force
     qp = sim.assembler.assemble(contacts, h, momentum, wall_velocity, False)
     return sim, contacts, qp, momentum, wall_velocity

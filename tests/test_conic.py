@@ -18,9 +18,9 @@ def assemble_both(dim, facets, n=60, steps=4):
     v = sim.state.generalized_velocity()
     momentum = sim.mass_diagonal * v
     walls = np.zeros((model.walls.count, dim))
-    exact = QPAssembler(model, facets, "exact").assemble(contacts, sim.h, momentum, walls, False)
-    poly = QPAssembler(model, facets, "polyhedral").assemble(contacts, sim.h, momentum, walls,
-                                                             False)
+    h = sim.step_size
+    exact = QPAssembler(model, facets, "exact").assemble(contacts, h, momentum, walls, False)
+    poly = QPAssembler(model, facets, "polyhedral").assemble(contacts, h, momentum, walls, False)
     return exact, poly, contacts
 
 

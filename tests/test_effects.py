@@ -484,16 +484,17 @@ def plain_rows(sim):
     assembler = QPAssembler(sim.model, sim.cone_facets)
     wall_velocity = np.zeros((max(contacts.wall.max(initial=-1) + 1, sim.model.walls.count),
                               sim.model.dim))
-    qp = assembler.assemble(contacts, sim.h, np.zeros(assembler.n_vars), wall_velocity, False)
+    qp = assembler.assemble(contacts, sim.step_size, np.zeros(assembler.n_vars), wall_velocity,
+                            False)
     return qp.n_rows, qp.nnz
 
 
 def test_a_scene_without_the_new_effects_builds_the_plain_qp(monkeypatch):
     calls = Calls(monkeypatch)
     sim = run_pile(None)
-    assert set(sim.effects) == {"gravity", "friction"}
+    assert set(sim.effects) == {"gravity"}
     assert type(sim.assembler) is QPAssembler
-    assert not (sim._contact_sources or sim._contact_forces or sim._bound_effects)
+    assert [hook for hook, effects in sim._hooks.items() if effects] == ["body_forces"]
     assert calls.effect_calls() == {}
     assert calls.count["fill_csc"] == 3
     stats = sim.history[-1]
@@ -523,7 +524,7 @@ def test_each_effect_runs_only_its_own_kernels(monkeypatch, effect, kernels, sam
         assert stats.rows == sum(2 * (2 if mu > 0 else 1) for mu in sim.contacts.mu)
     # and the same effect with a zero coefficient is not there at all
     off = run_pile(None)
-    assert set(off.effects) == {"gravity", "friction"}
+    assert set(off.effects) == {"gravity"}
 
 
 def test_bench_effects_prints_the_side_by_side_table(capsys):

@@ -419,7 +419,7 @@ def test_fast_body_does_not_tunnel_through_another_body():
     assert min_gap([s for s in history if s.contacts]) > -1e-9
     # the plastic impact of the scheme: equal masses share the momentum
     np.testing.assert_allclose(state.velocity[:, 0], [speed / 2, speed / 2], rtol=1e-6)
-    assert max(s.epsilon for s in history) >= h * speed
+    assert max(s.largest_reach for s in history) >= h * speed
     # with the margin fixed the bullet passes through the target unseen
     model, state = scene.build()
     Simulation(model, state, h, adaptive_epsilon=False).run(10)

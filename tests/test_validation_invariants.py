@@ -366,7 +366,7 @@ def test_settled_pile_stays_at_rest():
             sim.step()
             ke[i], pe[i] = sim.kinetic_energy(), sim.potential_energy()
         drift = np.linalg.norm(sim.state.position - p0, axis=1).max()
-        return ke0, ke, np.abs(pe - pe0).max(), drift, steps * sim.h
+        return ke0, ke, np.abs(pe - pe0).max(), drift, steps * sim.step_size
 
     ke0, ke, dpe, drift, duration = rest()
     speed_bound = np.sqrt(2.0 * ke0 / model.mass.min())

@@ -11,21 +11,22 @@ Chrono's NSC cohesion. Off (every F_c = 0): not in the list, no kernel runs.
 import numpy as np
 
 from . import _kernels
+from .base import Effect
 
 
-class Cohesion:
+class Cohesion(Effect):
     name = "cohesion"
 
     @staticmethod
     def wanted(model) -> bool:
         return bool(np.any(model.cohesion > 0.0)) and model.body_count > 0
 
-    def __init__(self, model):
-        self.model = model
+    def __init__(self, model, settings):
+        super().__init__(model, settings)
         self.values = np.zeros(64)
         self.active = 0   # cohesive contacts in the last step
 
-    def add_contact_forces(self, contacts, force: np.ndarray) -> None:
+    def contact_forces(self, ctx, contacts, force: np.ndarray) -> None:
         c = contacts.count
         if self.values.shape[0] < c:
             self.values = np.zeros(2 * c)

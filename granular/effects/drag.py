@@ -13,27 +13,22 @@ Angular velocities are not damped.
 """
 import numpy as np
 
+from .base import Effect
 
-class Drag:
+
+class Drag(Effect):
     name = "drag"
 
     @staticmethod
     def wanted(model) -> bool:
         return bool(np.any(model.drag_linear > 0.0) or np.any(model.drag_quadratic > 0.0))
 
-    def __init__(self, model, state, step_size: float):
-        self.model = model
-        self.state = state
-        self.h = float(step_size)
-        self.dim = model.dim
-        self.ndof = model.dof_per_body
-
-    def add_forces(self, t: float, force: np.ndarray) -> None:
-        model, h, dim = self.model, self.h, self.dim
-        v = self.state.velocity
+    def body_forces(self, ctx, force: np.ndarray) -> None:
+        model, h, dim = self.model, ctx.step_size, self.model.dim
+        v = ctx.state.velocity
         speed = np.sqrt(np.einsum("ij,ij->i", v, v))
         rate = (model.drag_linear + model.drag_quadratic * speed) / model.mass
-        f = force.reshape(-1, self.ndof)[:, :dim]
+        f = force.reshape(-1, model.dof_per_body)[:, :dim]
         decay = np.exp(-rate * h)
         # (1 - e^(-lambda h)) / lambda, -> h as lambda -> 0
         lam_h = rate * h

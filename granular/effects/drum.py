@@ -15,17 +15,18 @@ import numpy as np
 
 from ..contact import ContactSet
 from . import _kernels
+from .base import Effect
 
 
-class RotatingDrums:
+class RotatingDrums(Effect):
     name = "drum"
 
     @staticmethod
     def wanted(model) -> bool:
         return model.cylinders.count > 0
 
-    def __init__(self, model):
-        self.model = model
+    def __init__(self, model, settings):
+        super().__init__(model, settings)
         self.cylinders = model.cylinders
         self._allocate(max(16, model.body_count))
 
@@ -43,13 +44,14 @@ class RotatingDrums:
         cyl = self.cylinders
         return np.where(t >= cyl.start, cyl.angular_speed, 0.0)
 
-    def add_contacts(self, t, position, epsilon, contacts, wall_velocity):
-        """This step's contact set with the drum contacts appended, and the wall-velocity
-        table with one row per drum contact."""
+    def extra_contacts(self, ctx, contacts):
+        """This step's contact set with the drum contacts appended; ctx.wall_velocity gets
+        one row per drum contact."""
         model, cyl = self.model, self.cylinders
+        position, epsilon = ctx.state.position, ctx.reach
         while True:
             count = _kernels.cylinder_contacts(position, model.radius, epsilon, cyl.center,
-                                               cyl.axis, cyl.radius, self.omega(t), self._body,
+                                               cyl.axis, cyl.radius, self.omega(ctx.t), self._body,
                                                self._gap, self._normal, self._key,
                                                self._velocity, self._angular)
             if count <= self.capacity:
@@ -73,4 +75,5 @@ class RotatingDrums:
             np.concatenate([contacts.mu, model.friction[model.material[body],
                                                         cyl.material[cylinder]]]),
             wall_material, wall_angular)
-        return merged, np.vstack([wall_velocity, self._velocity[:count]])
+        ctx.wall_velocity = np.vstack([ctx.wall_velocity, self._velocity[:count]])
+        return merged

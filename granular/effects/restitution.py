@@ -25,23 +25,25 @@ one, complementary to the impulse) applied to the contacts that impact this step
 import numpy as np
 
 from . import _kernels
+from .base import Effect
 
 
-class Restitution:
+class Restitution(Effect):
     name = "restitution"
 
     @staticmethod
     def wanted(model) -> bool:
         return bool(np.any(model.restitution > 0.0)) and model.body_count > 0
 
-    def __init__(self, model, cone: str = "polyhedral", max_recovery: float = np.inf):
-        self.model = model
-        self.exact = cone == "exact"
-        self.max_recovery = float(max_recovery)
+    def __init__(self, model, settings):
+        super().__init__(model, settings)
+        self.exact = settings.cone == "exact"
+        self.max_recovery = np.inf if settings.max_recovery_speed is None \
+            else float(settings.max_recovery_speed)
         self.e = np.zeros(64)
         self.bounced = 0   # contacts that bounced in the last step
 
-    def adjust_bounds(self, qp, contacts, v_free, wall_velocity, h) -> None:
+    def bounds(self, ctx, qp, contacts, v_free) -> None:
         """Raise the bounds of this step's impacting contacts (after QPAssembler.assemble)."""
         c = contacts.count
         if self.e.shape[0] < c:
@@ -54,5 +56,5 @@ class Restitution:
         v = v_free.reshape(self.model.body_count, -1)
         self.bounced = _kernels.restitution_bounds(
             contacts.body_a, contacts.body_b, contacts.wall, contacts.gap, contacts.normal, e,
-            v, wall_velocity, h, self.model.bounce_speed, self.max_recovery, qp.row_start,
+            v, ctx.wall_velocity, ctx.step_size, self.model.bounce_speed, self.max_recovery, qp.row_start,
             self.exact, qp.lower)

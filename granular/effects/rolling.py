@@ -16,28 +16,31 @@ resistance needs cone = "polyhedral".
 import numpy as np
 
 from ..qp import _kernels as qp_kernels
-from ..qp.assembly import ContactQP, QPAssembler
+from ..qp.assembly import ContactQP, QPAssembler, sliding_facets
 from . import _kernels
+from .base import Effect
 
 
-class RollingResistance:
+class RollingResistance(Effect):
     name = "rolling"
 
     @staticmethod
     def wanted(model) -> bool:
         return bool(np.any(model.rolling_friction > 0.0)) and model.body_count > 0
 
-    def __init__(self, model, rolling_facets: int = 4):
-        if model.dim == 3 and rolling_facets < 3:
-            raise ValueError(f"rolling_facets must be >= 3 in 3D, got {rolling_facets}")
-        self.model = model
-        self.rolling_facets = 2 if model.dim == 2 else int(rolling_facets)
-
-    def assembler(self, model, cone_facets, cone, max_recovery_speed):
-        if cone != "polyhedral":
+    def __init__(self, model, settings):
+        super().__init__(model, settings)
+        if settings.cone != "polyhedral":
             raise ValueError("rolling resistance needs cone='polyhedral' (eq. 16); the exact "
                              "cone of eq. (18) has no rolling rows")
-        return RollingAssembler(model, cone_facets, self.rolling_facets, max_recovery_speed)
+        if model.dim == 3 and settings.rolling_facets < 3:
+            raise ValueError(f"rolling_facets must be >= 3 in 3D, got {settings.rolling_facets}")
+        self.settings = settings
+        self.rolling_facets = 2 if model.dim == 2 else int(settings.rolling_facets)
+
+    def rows(self):
+        return RollingAssembler(self.model, sliding_facets(self.model, self.settings.cone_facets),
+                                self.rolling_facets, self.settings.max_recovery_speed)
 
 
 class RollingAssembler(QPAssembler):
@@ -51,7 +54,7 @@ class RollingAssembler(QPAssembler):
         self._flag = np.zeros(64)
         self._no_spin = np.zeros((max(model.walls.count, 1), 3))
 
-    def assemble(self, contacts, h, v_free_momentum, wall_velocity, same_pattern) -> ContactQP:
+    def assemble(self, contacts, h, free_momentum, wall_velocity, same_pattern) -> ContactQP:
         c = contacts.count
         self._grow(c, 0, 0)
         if self._mu_r.shape[0] < c:
@@ -87,7 +90,7 @@ class RollingAssembler(QPAssembler):
                                   self.inv_sqrt_mass, row_start, self.offset_a, self.offset_b,
                                   self.col_ptr, not same_pattern, self.row_index, self.values,
                                   self.lower, self.max_recovery_speed)
-        np.multiply(v_free_momentum, -self.inv_sqrt_mass, out=self.q)
+        np.multiply(free_momentum, -self.inv_sqrt_mass, out=self.q)
         return ContactQP(self.n_vars, n_rows, self.col_ptr, self.row_index[:nnz],
                          self.values[:nnz], self.q, self.lower[:n_rows], row_start,
                          same_pattern, "polyhedral", contacts.mu)

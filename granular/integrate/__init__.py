@@ -1,4 +1,5 @@
 """Time steppers."""
+from .settings import StepSettings
 from .stepper import Simulation, StepStats, SimulationError
 
-__all__ = ["Simulation", "StepStats", "SimulationError"]
+__all__ = ["Simulation", "StepSettings", "StepStats", "SimulationError"]

@@ -3,17 +3,19 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import dataclass, asdict
+from dataclasses import dataclass, asdict, replace
 
 import numpy as np
 
 from ..contact import ContactFinder, match_previous
-from ..effects import effects_for
+from ..effects import HOOKS, StepContext, effects_for
 from ..neighbor import CellList
 from ..qp import QPAssembler, OSQPSolver
+from ..qp.assembly import sliding_facets
 from ..qp.solver import Solver, SolveStatus
 from ..qp._kernels import map_multipliers
 from . import _kernels
+from .settings import StepSettings
 
 # Default eps-active margin as a fraction of the median radius (used when none is given).
 DEFAULT_EPSILON_FRACTION = 0.25
@@ -41,7 +43,9 @@ class StepStats:
     seconds_solve: float
     seconds_integrate: float
     min_gap: float
-    epsilon: float = 0.0      # the active-set margin this step used (grows with adaptive_epsilon)
+    # the largest eps-active reach any contact of the step had: epsilon, plus twice the
+    # largest per-body margin under adaptive_epsilon
+    largest_reach: float = 0.0
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -53,89 +57,62 @@ class Simulation:
     Each step: eps-active set (eq. 15) by cell list, the QP of eq. (16) with k of eq. (17),
     solve, then q += h v with the new velocity. `history` keeps one StepStats per step.
 
-    cone: 'polyhedral' (eq. 16, default) or 'exact' (eq. 18; a solver with "exact" in its
-    `cones`, e.g. DualSolver or ClarabelSolver).
-
-    fallback_solver: a step the solver leaves unsolved (after its own retry) is solved again by
-    this one (a solver object, or 'auto': Clarabel, interior point, no warm start, unless the
-    solver is Clarabel already); None (default) turns it off. `granular run` uses 'auto'
-    (config run.solver.fallback). A step solved by the fallback says so in its status
-    ("fallback clarabel: ...") and in a RuntimeWarning.
-
-    on_unsolved: a step that stays unsolved after the fallback: 'warn' (default) keeps going
-    with the solver's best iterate and records it in the stats and a warning; 'raise' stops
-    with SimulationError.
-
-    max_recovery_speed: caps the -Phi/h term of penetrating contacts (eq. 16 bounds), so an
-    overlap separates at most at this speed [m/s]; None (default) is the paper's scheme.
-
-    adaptive_epsilon: a contact is active when Phi - h (closing speed) <= epsilon, with the
-    relative normal velocity of the pair (or of body and wall, plus h |g|), so a body faster
-    than epsilon / h cannot pass through a wall or another body unseen, while bodies moving
-    together keep the plain epsilon (default True; False: Phi <= epsilon as given).
-
-    domain: (lower, upper) corners of a box every body centre must stay in; a step that
-    would take a body out stops with SimulationError naming the body and the step, before
-    the state changes. None: no check.
+    The stepper's settings are a StepSettings (integrate/settings.py): given whole
+    (settings=), or as its fields: Simulation(model, state, 1e-3, epsilon=5e-4, cone="exact").
+    solver: a Solver (qp/solver.py); default OSQPSolver().
     """
 
-    def __init__(self, model, state, step_size: float, epsilon: float | None = None,
-                 cone_facets: int = 8, solver=None, on_unsolved: str = "warn",
-                 cone: str = "polyhedral", max_recovery_speed: float | None = None,
-                 adaptive_epsilon: bool = True, domain=None, fallback_solver=None):
-        if not step_size > 0:
-            raise ValueError(f"step_size must be > 0, got {step_size}")
-        if on_unsolved not in ("warn", "raise"):
-            raise ValueError(f"on_unsolved must be 'warn' or 'raise', got {on_unsolved!r}")
+    def __init__(self, model, state, step_size: float | None = None, solver=None,
+                 settings: StepSettings | None = None, **options):
+        if settings is None:
+            settings = StepSettings(step_size=step_size, **options)
+        elif step_size is not None or options:
+            raise TypeError("give the stepper's settings either as settings= or as fields, "
+                            "not both")
+        if settings.epsilon is None:
+            settings = replace(settings, epsilon=self._default_epsilon(model))
         self.model = model
         self.state = state
-        self.h = float(step_size)
-        self.epsilon = self._default_epsilon(model) if epsilon is None else float(epsilon)
-        if not self.epsilon >= 0:
-            raise ValueError(f"epsilon must be >= 0, got {epsilon}")
-        self.effects = effects_for(model, cone_facets, state, self.h, cone, max_recovery_speed)
-        self.cone_facets = self.effects["friction"].facets if "friction" in self.effects else 1
+        self.settings = settings
+        self.effects = effects_for(model, settings)
+        self.cone_facets = sliding_facets(model, settings.cone_facets)
         self.solver = solver or OSQPSolver()
         if not isinstance(self.solver, Solver):
             raise TypeError(f"solver {self.solver!r} lacks the Solver protocol's name, cones, "
                             f"solve and reset (granular/qp/solver.py)")
-        # cone: "polyhedral" (eq. 16, cone_facets rows) or "exact" (eq. 18, rows [n; t1; t2])
-        if cone not in self.solver.cones:
-            raise ValueError(f"solver {self.solver.name!r} cannot solve cone={cone!r}; it "
-                             f"supports {self.solver.cones}")
-        self.cone = cone
-        self.on_unsolved = on_unsolved
-        if max_recovery_speed is not None and not max_recovery_speed > 0:
-            raise ValueError(f"max_recovery_speed must be > 0 or None, got {max_recovery_speed}")
-        self.max_recovery_speed = max_recovery_speed
-        self.adaptive_epsilon = bool(adaptive_epsilon)
+        if settings.cone not in self.solver.cones:
+            raise ValueError(f"solver {self.solver.name!r} cannot solve cone={settings.cone!r}; "
+                             f"it supports {self.solver.cones}")
         self.domain = None
-        if domain is not None:
-            lower, upper = (np.asarray(c, float).reshape(model.dim) for c in domain)
+        if settings.domain is not None:
+            lower, upper = (np.asarray(c, float).reshape(model.dim) for c in settings.domain)
             if not np.all(upper > lower):
                 raise ValueError(f"domain upper corner {upper.tolist()} must exceed the lower "
                                  f"corner {lower.tolist()} on every axis")
             self.domain = (lower, upper)
-        if fallback_solver == "auto":
-            fallback_solver = None
+        fallback = settings.fallback_solver
+        if fallback == "auto":
+            fallback = None
             if self.solver.name != "clarabel":
                 from ..qp import ClarabelSolver
-                fallback_solver = ClarabelSolver()
-        self.fallback_solver = fallback_solver
+                fallback = ClarabelSolver()
+        self.fallback_solver = fallback
         self.fallbacks = 0  # steps the fallback solver had to solve
         self.cell_list = CellList(model.radius, model.dim)
         self.contact_finder = ContactFinder(model.dim, capacity=max(64, 4 * model.body_count))
-        rolling = self.effects.get("rolling")
-        self.assembler = rolling.assembler(model, self.cone_facets, cone, max_recovery_speed) \
-            if rolling else QPAssembler(model, self.cone_facets, cone, max_recovery_speed)
-        # issue 7 hooks: only the effects that have one are ever called (effects/__init__.py)
-        self._contact_sources = [e for e in self.effects.values() if hasattr(e, "add_contacts")]
-        self._contact_forces = [e for e in self.effects.values()
-                                if hasattr(e, "add_contact_forces")]
-        self._bound_effects = [e for e in self.effects.values() if hasattr(e, "adjust_bounds")]
+        # each hook is called only on the effects that override it (effects/base.py)
+        self._hooks = {hook: [e for e in self.effects.values() if type(e).overrides(hook)]
+                       for hook in HOOKS}
+        assemblers = [e.rows() for e in self._hooks["rows"]]
+        if len(assemblers) > 1:
+            raise ValueError(f"effects {[e.name for e in self._hooks['rows']]} each bring "
+                             f"their own rows; at most one can")
+        self.assembler = assemblers[0] if assemblers else QPAssembler(
+            model, self.cone_facets, settings.cone, settings.max_recovery_speed)
         self.sqrt_mass = self.assembler.sqrt_mass
         self.mass_diagonal = self.sqrt_mass**2
         self._force = np.zeros(self.assembler.n_vars)
+        self._walls_move = bool(np.any(model.walls.moving))
         self._static_wall_velocity = np.zeros((model.walls.count, model.dim))
         self._gravity_magnitude = float(np.linalg.norm(model.gravity))
         self._previous_keys = np.zeros(0, np.int64)
@@ -145,6 +122,14 @@ class Simulation:
         self.history: list[StepStats] = []
         self.contacts = None
         self.impulse = np.zeros(0)
+
+    @property
+    def step_size(self) -> float:
+        return self.settings.step_size
+
+    @property
+    def epsilon(self) -> float:
+        return self.settings.epsilon
 
     @staticmethod
     def _default_epsilon(model) -> float:
@@ -159,10 +144,10 @@ class Simulation:
         the step is a candidate; the contact kernel then keeps those whose relative closing
         speed can actually bring them within eps (a shaken bed moving as one keeps eps).
         None when off."""
-        if not self.adaptive_epsilon or self.model.body_count == 0:
+        if not self.settings.adaptive_epsilon or self.model.body_count == 0:
             return None
         speed = np.sqrt(np.einsum("ij,ij->i", self.state.velocity, self.state.velocity))
-        return self.h * (speed + self.h * self._gravity_magnitude)
+        return self.step_size * (speed + self.step_size * self._gravity_magnitude)
 
     def _check_finite_state(self) -> None:
         state = self.state
@@ -185,6 +170,91 @@ class Simulation:
                 f"velocity {self.state.velocity[body].tolist()}); {int(outside.sum())} "
                 f"bodies outside")
 
+    # ---- one step ---------------------------------------------------------------------------
+    def step(self) -> StepStats:
+        self._check_finite_state()
+        t0 = time.perf_counter()
+        ctx, contacts = self._find_contacts()
+        previous_index, same = match_previous(self._previous_keys, contacts.key)
+        t1 = time.perf_counter()
+        v = self.state.generalized_velocity()
+        free_momentum = self._free_momentum(ctx, contacts, v)
+        qp, warm_impulse = self._assemble(ctx, contacts, free_momentum, previous_index, same)
+        t2 = time.perf_counter()
+        result = self._solve(qp, self.sqrt_mass * v, warm_impulse)
+        v_new = result.x / self.sqrt_mass
+        self._apply_failure_policy(result, v_new, contacts)
+        t3 = time.perf_counter()
+        self._integrate(v_new)
+        for effect in self._hooks["after_step"]:
+            effect.after_step(ctx, result)
+        t4 = time.perf_counter()
+        self._previous_keys = contacts.key.copy()
+        self._previous_row_start = qp.row_start.copy()
+        self._previous_impulse = result.impulse
+        self.contacts = contacts
+        self.impulse = result.impulse
+        stats = StepStats(
+            step=self.step_count, time=self.state.time, contacts=contacts.count,
+            rows=qp.n_rows, nnz=qp.nnz, iterations=result.iterations,
+            residual=result.residual, violation=result.violation, status=result.message,
+            solved=result.solved, solver_setup=result.setup, seconds_neighbor=t1 - t0,
+            seconds_assembly=t2 - t1, seconds_solve=t3 - t2, seconds_integrate=t4 - t3,
+            min_gap=float(contacts.gap.min()) if contacts.count else float("inf"),
+            largest_reach=ctx.reach)
+        self.step_count += 1
+        self.history.append(stats)
+        return stats
+
+    def _wall_motion(self, t: float):
+        """The walls' points at t and their mean velocity over the step."""
+        walls = self.model.walls
+        if not self._walls_move:
+            return walls.point, self._static_wall_velocity
+        return walls.points_at(t), walls.step_velocity(t, self.step_size)
+
+    def _find_contacts(self):
+        """The eps-active set of eq. (15), with the effects' extra contacts; the step's
+        context."""
+        model, state, h = self.model, self.state, self.step_size
+        wall_point, wall_velocity = self._wall_motion(state.time)
+        margin = self.body_margins()
+        pair_start, pair_j = self.cell_list.update(state.position, self.epsilon, margin)
+        wall_margin = h * np.sqrt(np.sum(wall_velocity**2, axis=1))
+        adaptive = margin is not None
+        contacts = self.contact_finder.find(
+            model, state.position, self.epsilon, pair_start, pair_j, wall_point, wall_margin,
+            state.velocity, wall_velocity, h if adaptive else 0.0,
+            h * h * self._gravity_magnitude if adaptive else 0.0)
+        reach = self.epsilon + (2.0 * float(margin.max()) if adaptive else 0.0)
+        ctx = StepContext(t=state.time, step_size=h, state=state, reach=reach,
+                          wall_velocity=wall_velocity)
+        for effect in self._hooks["extra_contacts"]:
+            contacts = effect.extra_contacts(ctx, contacts)
+        return ctx, contacts
+
+    def _free_momentum(self, ctx, contacts, v) -> np.ndarray:
+        """M v + h f = -k of eq. (17), f the effects' body and contact forces."""
+        force = self._force
+        force[:] = 0.0
+        for effect in self._hooks["body_forces"]:
+            effect.body_forces(ctx, force)
+        for effect in self._hooks["contact_forces"]:
+            effect.contact_forces(ctx, contacts, force)
+        return self.mass_diagonal * v + self.step_size * force
+
+    def _assemble(self, ctx, contacts, free_momentum, previous_index, same_pattern):
+        """The QP of eq. (16) with the effects' bounds, and its warm start (last step's
+        impulses of the contacts that persist)."""
+        qp = self.assembler.assemble(contacts, self.step_size, free_momentum,
+                                     ctx.wall_velocity, same_pattern)
+        for effect in self._hooks["bounds"]:
+            effect.bounds(ctx, qp, contacts, free_momentum / self.mass_diagonal)
+        warm_impulse = np.empty(qp.n_rows)
+        map_multipliers(previous_index, self._previous_row_start, self._previous_impulse,
+                        qp.row_start, warm_impulse)
+        return qp, warm_impulse
+
     def _solve(self, qp, warm_x, warm_impulse):
         """The solver, then (a step it leaves unsolved) the fallback solver, which must say so."""
         result = self.solver.solve(qp, warm_x, warm_impulse)
@@ -203,98 +273,42 @@ class Simulation:
         second.iterations += result.iterations
         return second
 
-    # ---------------------------------------------------------------------------------------
-    def step(self) -> StepStats:
-        model, state, h = self.model, self.state, self.h
-        t = state.time
-        self._check_finite_state()
-        walls = self.effects.get("kinematic_walls")
-        wall_point = walls.points(t) if walls else model.walls.point
-        wall_velocity = walls.velocity(t, h) if walls else self._static_wall_velocity
-
-        t0 = time.perf_counter()
-        margin = self.body_margins()
-        pair_start, pair_j = self.cell_list.update(state.position, self.epsilon, margin)
-        wall_margin = h * np.sqrt(np.sum(wall_velocity**2, axis=1))
-        adaptive = margin is not None
-        contacts = self.contact_finder.find(
-            model, state.position, self.epsilon, pair_start, pair_j, wall_point, wall_margin,
-            state.velocity, wall_velocity, h if adaptive else 0.0,
-            h * h * self._gravity_magnitude if adaptive else 0.0)
-        # the largest reach any contact of this step had (StepStats.epsilon)
-        epsilon = self.epsilon + (2.0 * float(margin.max()) if adaptive else 0.0)
-        for effect in self._contact_sources:
-            contacts, wall_velocity = effect.add_contacts(t, state.position, epsilon, contacts,
-                                                          wall_velocity)
-        previous_index, same = match_previous(self._previous_keys, contacts.key)
-        t1 = time.perf_counter()
-
-        v = state.generalized_velocity()
-        force = self._force
-        force[:] = 0.0
-        for effect in self.effects.values():
-            add = getattr(effect, "add_forces", None)
-            if add is not None:
-                add(t, force)
-        for effect in self._contact_forces:
-            effect.add_contact_forces(contacts, force)
-        momentum = self.mass_diagonal * v + h * force  # -k of eq. (17)
-        qp = self.assembler.assemble(contacts, h, momentum, wall_velocity, same)
-        for effect in self._bound_effects:
-            effect.adjust_bounds(qp, contacts, momentum / self.mass_diagonal, wall_velocity, h)
-        warm_impulse = np.empty(qp.n_rows)
-        map_multipliers(previous_index, self._previous_row_start, self._previous_impulse,
-                        qp.row_start, warm_impulse)
-        t2 = time.perf_counter()
-
-        result = self._solve(qp, self.sqrt_mass * v, warm_impulse)
-        t3 = time.perf_counter()
-
-        v_new = result.x / self.sqrt_mass
+    def _apply_failure_policy(self, result, v_new, contacts) -> None:
+        """A non-finite velocity or an infeasible QP stops the run; an unsolved one warns or
+        stops (settings.on_unsolved)."""
         if not np.all(np.isfinite(v_new)):
-            bad = int(np.flatnonzero(~np.isfinite(v_new))[0] // model.dof_per_body)
+            bad = int(np.flatnonzero(~np.isfinite(v_new))[0] // self.model.dof_per_body)
             raise SimulationError(f"step {self.step_count}: non-finite velocity of body {bad} "
                                   f"(solver status {result.message!r})")
-        if not result.solved:
-            message = (f"step {self.step_count} (t={t:.6g} s): QP not solved "
-                       f"(status {result.message!r}, {result.iterations} iterations)")
-            if result.status is SolveStatus.INFEASIBLE:
-                # no velocity satisfies the rows (a body wedged between walls closer than its
-                # diameter): the iterate means nothing, so never go on with it
-                deepest = int(np.argmin(contacts.gap))
-                raise SimulationError(
-                    f"{message}: the contact rows cannot all hold, e.g. a body wedged between "
-                    f"walls closer than its diameter; deepest contact: body "
-                    f"{int(contacts.body_a[deepest])} with "
-                    + (f"body {int(contacts.body_b[deepest])}" if contacts.body_b[deepest] >= 0
-                       else f"wall {int(contacts.wall[deepest])}")
-                    + f", gap {float(contacts.gap[deepest]):.3g} m")
-            if self.on_unsolved == "raise":
-                raise SimulationError(message)
-            warnings.warn(message, RuntimeWarning, stacklevel=2)
+        if result.solved:
+            return
+        message = (f"step {self.step_count} (t={self.state.time:.6g} s): QP not solved "
+                   f"(status {result.message!r}, {result.iterations} iterations)")
+        if result.status is SolveStatus.INFEASIBLE:
+            # no velocity satisfies the rows (a body wedged between walls closer than its
+            # diameter): the iterate means nothing, so never go on with it
+            deepest = int(np.argmin(contacts.gap))
+            raise SimulationError(
+                f"{message}: the contact rows cannot all hold, e.g. a body wedged between "
+                f"walls closer than its diameter; deepest contact: body "
+                f"{int(contacts.body_a[deepest])} with "
+                + (f"body {int(contacts.body_b[deepest])}" if contacts.body_b[deepest] >= 0
+                   else f"wall {int(contacts.wall[deepest])}")
+                + f", gap {float(contacts.gap[deepest]):.3g} m")
+        if self.settings.on_unsolved == "raise":
+            raise SimulationError(message)
+        warnings.warn(message, RuntimeWarning, stacklevel=3)
+
+    def _integrate(self, v_new) -> None:
+        """q += h v_new (eq. 14's position update), orientations exactly for constant w."""
+        model, state, h = self.model, self.state, self.step_size
         if self.domain is not None:
             self._check_domain(state.position + h * v_new.reshape(
                 model.body_count, -1)[:, :model.dim])
         state.set_generalized_velocity(v_new)
         _kernels.advance(state.position, state.orientation, state.velocity,
                          state.angular_velocity, h)
-        state.time = t + h
-        t4 = time.perf_counter()
-
-        self._previous_keys = contacts.key.copy()
-        self._previous_row_start = qp.row_start.copy()
-        self._previous_impulse = result.impulse
-        self.contacts = contacts
-        self.impulse = result.impulse
-        stats = StepStats(self.step_count, state.time, contacts.count, qp.n_rows, qp.nnz,
-                          result.iterations, result.residual, result.violation,
-                          result.message, result.solved, result.setup, t1 - t0, t2 - t1,
-                          t3 - t2, t4 - t3,
-                          float(contacts.gap.min()) if contacts.count else float("inf"),
-                          epsilon)
-        self.step_count += 1
-        self.history.append(stats)
-        return stats
+        state.time = state.time + h
 
     def run(self, steps: int, callback=None) -> None:
         for _ in range(int(steps)):

@@ -46,6 +46,20 @@ class ContactQP:
 CONES = ("polyhedral", "exact")
 
 
+def sliding_facets(model, cone_facets: int) -> int:
+    """Rows of a frictional contact in the polyhedral cone of eq. (16): 2 in 2D (d = +-t, the
+    exact cone), cone_facets in 3D (d_k = cos(2 pi k/m) t1 + sin(2 pi k/m) t2 inscribe the
+    circular cone, weaker than Coulomb's by cos(pi/m) at worst); 1 when no pair has friction
+    (every contact a single normal row, no angular entries)."""
+    if not model.frictional:
+        return 1
+    if model.dim == 2:
+        return 2
+    if cone_facets < 3:
+        raise ValueError(f"cone_facets must be >= 3 in 3D, got {cone_facets}")
+    return int(cone_facets)
+
+
 class QPAssembler:
     """Owns the CSR/CSC buffers; `assemble` fills them for this step's contacts."""
 
@@ -92,9 +106,9 @@ class QPAssembler:
             self.row_index = np.empty(self._nnz_capacity, np.int64)
             self.values = np.empty(self._nnz_capacity)
 
-    def assemble(self, contacts, h: float, v_free_momentum: np.ndarray,
+    def assemble(self, contacts, h: float, free_momentum: np.ndarray,
                  wall_velocity: np.ndarray, same_pattern: bool) -> ContactQP:
-        """v_free_momentum = -k of eq. (17) = M v_l + h f: the linear term is M^(-1/2) k.
+        """free_momentum = -k of eq. (17) = M v_l + h f: the linear term is M^(-1/2) k.
 
         same_pattern (the contact ids equal last step's) skips the layout and the row indices:
         only values and bounds are written."""
@@ -125,13 +139,13 @@ class QPAssembler:
                                     self.offset_a, self.offset_b, self.col_ptr,
                                     not same_pattern, self.row_index, self.values, self.lower,
                                     self.max_recovery_speed)
-        np.multiply(v_free_momentum, -self.inv_sqrt_mass, out=self.q)
+        np.multiply(free_momentum, -self.inv_sqrt_mass, out=self.q)
         return ContactQP(self.n_vars, n_rows, self.col_ptr, self.row_index[:nnz],
                          self.values[:nnz], self.q, self.lower[:n_rows], row_start,
                          same_pattern, self.cone, contacts.mu)
 
 
-def dense_reference(model, contacts, h, v_free_momentum, wall_velocity, cone_facets):
+def dense_reference(model, contacts, h, free_momentum, wall_velocity, cone_facets):
     """Plain dense construction of eq. (16) in unscaled velocities, for tests:
     returns (M, k, G, lower) with the QP min 1/2 v^T M v + k^T v s.t. G v >= lower."""
     dim = model.dim
@@ -139,7 +153,7 @@ def dense_reference(model, contacts, h, v_free_momentum, wall_velocity, cone_fac
     ndof = dim + rot
     m = 2 if dim == 2 else cone_facets
     M = np.diag(model.mass_diagonal())
-    k = -np.asarray(v_free_momentum, float)
+    k = -np.asarray(free_momentum, float)
     rows, lower = [], []
 
     def cross(a, b):

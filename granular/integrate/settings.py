@@ -1,0 +1,64 @@
+"""The stepper's settings: one dataclass for the Python API (Simulation) and the config
+(driver.make_simulation builds it from the config's run section)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+CONES = ("polyhedral", "exact")
+ON_UNSOLVED = ("warn", "raise")
+
+
+@dataclass(frozen=True)
+class StepSettings:
+    """step_size: h of eq. (14) [s].
+
+    epsilon: the eps-active margin of eq. (15) [m]; None: a quarter of the median radius.
+
+    cone: 'polyhedral' (eq. 16, cone_facets rows per frictional contact in 3D, the exact 2 in
+    2D) or 'exact' (eq. 18, rows [n; t1; t2]; a solver with "exact" in its `cones`).
+    rolling_facets: rolling-cone generators per contact in 3D (effects/rolling.py).
+
+    max_recovery_speed: caps the -Phi/h term of penetrating contacts (eq. 16 bounds), so an
+    overlap separates at most at this speed [m/s]; None is the paper's scheme.
+
+    adaptive_epsilon: a contact is active when Phi - h (closing speed) <= epsilon, with the
+    relative normal velocity of the pair (or of body and wall, plus h |g|), so a body faster
+    than epsilon / h cannot pass through a wall or another body unseen, while bodies moving
+    together keep the plain epsilon (False: Phi <= epsilon as given).
+
+    domain: (lower, upper) corners of a box every body centre must stay in; a step that would
+    take a body out stops with SimulationError, before the state changes. None: no check.
+
+    on_unsolved: a step that stays unsolved after the fallback: 'warn' keeps going with the
+    solver's best iterate and says so in the stats and a RuntimeWarning; 'raise' stops with
+    SimulationError.
+
+    fallback_solver: a step the solver leaves unsolved (after its own retry) is solved again
+    by this one: a Solver, 'auto' (Clarabel, interior point, unless the solver is Clarabel
+    already) or None (off). A step solved by the fallback says so in its status
+    ("fallback clarabel: ...") and in a RuntimeWarning.
+    """
+
+    step_size: float
+    epsilon: float | None = None
+    cone: str = "polyhedral"
+    cone_facets: int = 8
+    rolling_facets: int = 4
+    max_recovery_speed: float | None = None
+    adaptive_epsilon: bool = True
+    domain: tuple | None = None
+    on_unsolved: str = "warn"
+    fallback_solver: object = None
+
+    def __post_init__(self):
+        if self.step_size is None or not self.step_size > 0:
+            raise ValueError(f"step_size must be > 0, got {self.step_size}")
+        if self.epsilon is not None and not self.epsilon >= 0:
+            raise ValueError(f"epsilon must be >= 0, got {self.epsilon}")
+        if self.cone not in CONES:
+            raise ValueError(f"cone must be one of {CONES}, got {self.cone!r}")
+        if self.on_unsolved not in ON_UNSOLVED:
+            raise ValueError(f"on_unsolved must be 'warn' or 'raise', got {self.on_unsolved!r}")
+        if self.max_recovery_speed is not None and not self.max_recovery_speed > 0:
+            raise ValueError(f"max_recovery_speed must be > 0 or None, got "
+                             f"{self.max_recovery_speed}")
