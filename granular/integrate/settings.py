@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-CONES = ("polyhedral", "exact")
 ON_UNSOLVED = ("warn", "raise")
 
 
@@ -55,8 +54,6 @@ class StepSettings:
             raise ValueError(f"step_size must be > 0, got {self.step_size}")
         if self.epsilon is not None and not self.epsilon >= 0:
             raise ValueError(f"epsilon must be >= 0, got {self.epsilon}")
-        if self.cone not in CONES:
-            raise ValueError(f"cone must be one of {CONES}, got {self.cone!r}")
         if self.on_unsolved not in ON_UNSOLVED:
             raise ValueError(f"on_unsolved must be 'warn' or 'raise', got {self.on_unsolved!r}")
         if self.max_recovery_speed is not None and not self.max_recovery_speed > 0:
