@@ -27,11 +27,11 @@ if not os.environ.get("NUMBA_CACHE_DIR"):
 from .scene import Scene, Material, lattice_pack, random_pack, settled_pile  # noqa: E402
 from .model import Model, Walls  # noqa: E402
 from .state import State  # noqa: E402
-from .integrate import Simulation, StepStats, SimulationError  # noqa: E402
+from .integrate import Simulation, StepSettings, StepStats, SimulationError  # noqa: E402
 from .qp import OSQPSolver  # noqa: E402
 from .qp.osqp_solver import OSQPSettings  # noqa: E402
 
 __all__ = ["Scene", "Material", "lattice_pack", "random_pack", "settled_pile", "Model",
-           "Walls", "State", "Simulation", "StepStats", "SimulationError", "OSQPSolver",
+           "Walls", "State", "Simulation", "StepSettings", "StepStats", "SimulationError", "OSQPSolver",
            "OSQPSettings"]
 __version__ = "0.1.0"
