@@ -1,9 +1,13 @@
 """Benchmarks (printed, never asserted): per-phase step times on a settled pile."""
 from __future__ import annotations
 
+import argparse
 import json
 import resource
 import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -11,6 +15,7 @@ from .integrate import Simulation
 from .qp import SOLVERS, solver_by_name
 from .qp.solver import SolveResult, SolveStatus
 from .scene import settled_pile
+from .state import State
 
 
 def _buffer_bytes(sim: Simulation) -> int:
@@ -49,14 +54,14 @@ def _warm_up(dim, solver_name, cone="polyhedral"):
 STEP_SOLVERS = (*SOLVERS, "none")
 
 
-def _make_solver(name, tolerance=None):
-    """A stepper solver by name (or the no-solve stand-in); tolerance None keeps each
-    solver's default."""
+def _make_solver(name, tolerance=None, max_iterations=None):
+    """A stepper solver by name (or the no-solve stand-in); tolerance or max_iterations None
+    keeps each solver's default."""
     if name == "none":
         return _NoSolve()
     if name not in SOLVERS:
         raise ValueError(f"--solver must be one of: {', '.join(STEP_SOLVERS)} (got {name!r})")
-    return solver_by_name(name, tolerance)
+    return solver_by_name(name, tolerance, max_iterations)
 
 
 def step_benchmark(dim: int = 3, n: int = 1000, steps: int = 5, settle_steps: int = 3,
@@ -206,9 +211,21 @@ def print_result(result: dict, as_json: bool) -> None:
 
 
 def _run_step(args):
-    print_result(step_benchmark(args.dim, args.n, args.steps, args.settle_steps, args.solver,
-                                args.cone_facets, cone=args.cone, tolerance=args.tolerance),
-                 args.json)
+    if args.scene == "pile":
+        print_result(step_benchmark(args.dim, args.n, args.steps, args.settle_steps,
+                                    args.solver, args.cone_facets, cone=args.cone,
+                                    tolerance=args.tolerance), args.json)
+        return
+    bandwidth = memory_bandwidth()
+    for solver in args.solver.split(","):
+        for phase in (BED_PHASES if args.scene == "both" else (args.scene,)):
+            result = bed_step_benchmark(args.n, phase, solver, args.tolerance,
+                                        args.max_iterations, args.steps, args.capture_solver,
+                                        args.capture_tolerance, args.cache_dir, bandwidth,
+                                        log=None if args.json else print)
+            print_result(result, args.json)
+            if not args.json:
+                print()
 
 
 def _run_friction(args):
@@ -216,7 +233,7 @@ def _run_friction(args):
 
 
 def _run_effects(args):
-    effects = EFFECTS if args.effects is None else tuple(args.effects.split(","))
+    effects = tuple(args.effects.split(","))
     result = effects_benchmark(args.dim, args.n, args.steps, args.solver, effects)
     if args.json:
         print(json.dumps(result))
@@ -225,27 +242,257 @@ def _run_effects(args):
 
 
 def register_bench(sub) -> None:
-    for name, func, text in (("step", _run_step, "per-phase ms per step on a settled pile"),
+    for name, func, text in (("step", _run_step, "per-phase ms per step: the shaken 3D bed of "
+                              "issue 11 (resting and mid-shake) or a settled pile"),
                              ("friction", _run_friction, "the same pile with and without friction"),
                              ("effects", _run_effects, "the same pile without and with each "
                               "effect of issue 7 (restitution, rolling, ...), side by side")):
-        p = sub.add_parser(name, help=text)
-        p.add_argument("--dim", type=int, choices=[2, 3], default=3)
-        p.add_argument("--n", type=int, default=1000, help="number of bodies")
+        p = sub.add_parser(name, help=text, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        p.add_argument("--n", type=int, default=1000, help="number of (small) bodies")
         p.add_argument("--steps", type=int, default=5, help="timed steps")
-        p.add_argument("--solver", default="osqp", choices=list(STEP_SOLVERS),
-                       help="none: time neighbor search and assembly only")
-        p.add_argument("--json", action="store_true", help="one JSON object")
-        if name == "effects":
-            p.add_argument("--effects", default=None,
-                           help=f"comma-separated subset of {','.join(EFFECTS)} (default: all)")
+        p.add_argument("--json", action="store_true", help="one JSON object per result")
         if name == "step":
-            p.add_argument("--settle-steps", type=int, default=3, help="untimed steps first")
-            p.add_argument("--cone-facets", type=int, default=8)
-            p.add_argument("--cone", choices=["polyhedral", "exact"], default="polyhedral",
-                           help="exact: the circular cone of eq. (18) (dual, clarabel)")
+            p.add_argument("--scene", choices=["shaken", "resting", "both", "pile"],
+                           default="both",
+                           help="the shaken bed (scene.presets.shaken_bed: 3D, exact cone, "
+                           "h = 1/300 s) from its mid-shake or its settled moment, or both; "
+                           "pile: a settled pile (scene.settled_pile; --dim, --cone, "
+                           "--cone-facets, --settle-steps apply to it only)")
+            p.add_argument("--solver", default="dual",
+                           help=f"solver, one of {', '.join(STEP_SOLVERS)} (none: neighbor "
+                           "search and assembly only); the bed takes a comma-separated list, "
+                           "measured one after the other on the same captured moments")
             p.add_argument("--tolerance", type=float, default=None,
                            help="solver tolerance (default: the solver's own)")
+            p.add_argument("--max-iterations", type=int, default=None,
+                           help="bed: the solver's iteration cap (default: the solver's own)")
+            p.add_argument("--capture-solver", default="dual",
+                           help="bed: the solver that simulates the bed up to its captured "
+                           "moments (once; cached in --cache-dir)")
+            p.add_argument("--capture-tolerance", type=float, default=1e-3,
+                           help="bed: the capture solver's tolerance")
+            p.add_argument("--cache-dir", default="runs/bench_cache",
+                           help="bed: where captured moments are kept (npz per n)")
+        else:
+            p.add_argument("--solver", default="osqp", choices=list(STEP_SOLVERS),
+                           help="none: time neighbor search and assembly only")
+        p.add_argument("--dim", type=int, choices=[2, 3], default=3,
+                       help="pile: 2D disks or 3D spheres")
+        if name == "effects":
+            p.add_argument("--effects", default=",".join(EFFECTS),
+                           help="comma-separated subset of the effects")
+        if name == "step":
+            p.add_argument("--settle-steps", type=int, default=3, help="pile: untimed steps first")
+            p.add_argument("--cone-facets", type=int, default=8, help="pile: facets m of eq. (16)")
+            p.add_argument("--cone", choices=["polyhedral", "exact"], default="polyhedral",
+                           help="pile: exact is the circular cone of eq. (18) (dual, clarabel)")
         p.set_defaults(func=func)
     from . import bench_solvers
     bench_solvers.register_bench(sub)
+
+
+# ---- the shaken 3D bed (issue 11): scene, captured states, one step's problem --------------
+SHAKEN_BED_STEP = 1.0 / 300.0      # h [s]: 20 steps per 15 Hz shake
+SHAKEN_BED_SETTLE = 0.3            # [s] at rest before the drive starts
+SHAKEN_BED_SHAKE = 0.25            # [s] of driving before the "shaken" capture (3.75 shakes:
+                                   # the box at its lowest, pushing the bed up hardest)
+BED_PHASES = ("resting", "shaken")
+SHAKEN_BED_VERSION = 1              # in the cache file name: bump when the scene changes
+
+
+def shaken_bed_simulation(n: int = 1000, solver="dual", tolerance: float | None = None,
+                          max_iterations: int | None = None, seed: int = 0) -> Simulation:
+    """A Simulation of `scene.presets.shaken_bed(n)` at t = 0 with the exact cone (eq. 18),
+    h = 1/300 s, the default eps (a quarter of the median radius), restitution off; `solver`
+    is a registered name or a solver object."""
+    from .scene.presets import shaken_bed
+    model, state = shaken_bed(n, settle=SHAKEN_BED_SETTLE, seed=seed).build()
+    if isinstance(solver, str):
+        solver = _make_solver(solver, tolerance, max_iterations)
+    return Simulation(model, state, step_size=SHAKEN_BED_STEP, solver=solver, cone="exact")
+
+
+@dataclass
+class BedCapture:
+    """One moment of the shaken bed: the state and what the next step's warm start needs."""
+    n: int
+    seed: int
+    phase: str
+    step_count: int
+    state: State
+    warm_keys: np.ndarray
+    warm_row_start: np.ndarray
+    warm_impulse: np.ndarray
+
+    def simulation(self, solver="dual", tolerance: float | None = None,
+                   max_iterations: int | None = None) -> Simulation:
+        """A Simulation continuing from this moment (warm start included) with `solver`."""
+        sim = shaken_bed_simulation(self.n, solver, tolerance, max_iterations, self.seed)
+        sim.state = self.state.copy()
+        sim.restore_warm_start(self.warm_keys, self.warm_row_start, self.warm_impulse,
+                               self.step_count)
+        return sim
+
+    def problem(self):
+        """(qp, warm_x, warm_impulse) of the step that starts at this moment: the ContactQP
+        the stepper hands its solver, for timing a solver on it alone. The QP's arrays are
+        the assembler's buffers, valid until another step is taken on the same assembler."""
+        recorder = _RecordingSolver()
+        sim = self.simulation(recorder)
+        sim.step()
+        recorder.keep_alive = sim
+        return recorder.qp, recorder.warm_x, recorder.warm_impulse
+
+
+class _RecordingSolver:
+    """Keeps the QP a step hands it (and what it was warm-started with), answering with
+    zero impulses: the step it takes is thrown away."""
+    name = "record"
+    cones = ("polyhedral", "exact")
+
+    def solve(self, qp, warm_x, warm_impulse):
+        self.qp, self.warm_x, self.warm_impulse = qp, warm_x.copy(), warm_impulse.copy()
+        return SolveResult(x=-qp.q, impulse=np.zeros(qp.n_rows), iterations=0,
+                           status=SolveStatus.SOLVED, detail="recorded, not solved")
+
+    def reset(self):
+        pass
+
+
+def _capture(sim, n, seed, phase) -> BedCapture:
+    data = sim.warm_start_data()
+    return BedCapture(n, seed, phase, sim.step_count, sim.state.copy(), data["keys"].copy(),
+                      data["row_start"].copy(), data["impulse"].copy())
+
+
+def capture_shaken_bed(n: int = 1000, solver: str = "dual", tolerance: float = 1e-3,
+                       seed: int = 0, cache_dir: str | Path | None = "runs/bench_cache",
+                       log=None) -> dict[str, BedCapture]:
+    """{'resting': ..., 'shaken': ...}: the bed after settling (t = 0.3 s) and mid-shake
+    (t = 0.55 s), simulated with `solver` at `tolerance` (the moments' physics, not the
+    solver under test). Cached as npz in cache_dir (None: no cache); a cached capture is
+    reused whatever solver made it (its file name says which)."""
+    settle_steps = int(round(SHAKEN_BED_SETTLE / SHAKEN_BED_STEP))
+    shake_steps = int(round(SHAKEN_BED_SHAKE / SHAKEN_BED_STEP))
+    path = None
+    if cache_dir is not None:
+        path = Path(cache_dir) / f"shaken_bed_v{SHAKEN_BED_VERSION}_n{n}_seed{seed}.npz"
+        if path.exists():
+            return _read_capture(path)
+    sim = shaken_bed_simulation(n, solver, tolerance, seed=seed)
+    start = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # an unsolved settling step is fine
+        sim.run(settle_steps)
+        resting = _capture(sim, n, seed, "resting")
+        sim.run(shake_steps)
+        shaken = _capture(sim, n, seed, "shaken")
+    if log is not None:
+        log(f"captured the shaken bed of {n} spheres in {time.perf_counter() - start:.0f} s "
+            f"({settle_steps + shake_steps} steps, {solver} at {tolerance:g})")
+    captures = dict(resting=resting, shaken=shaken)
+    if path is not None:
+        _write_capture(path, captures, f"{solver} {tolerance:g}")
+    return captures
+
+
+def _write_capture(path: Path, captures: dict, made_by: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = dict(made_by=made_by)
+    for phase, c in captures.items():
+        s = c.state
+        arrays.update({f"{phase}_{k}": v for k, v in dict(
+            n=c.n, seed=c.seed, step_count=c.step_count, time=s.time, position=s.position,
+            orientation=s.orientation, velocity=s.velocity,
+            angular_velocity=s.angular_velocity, warm_keys=c.warm_keys,
+            warm_row_start=c.warm_row_start, warm_impulse=c.warm_impulse).items()})
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **arrays)
+    tmp.replace(path)
+
+
+def _read_capture(path: Path) -> dict[str, BedCapture]:
+    with np.load(path) as data:
+        def get(phase, key):
+            return data[f"{phase}_{key}"]
+        return {phase: BedCapture(
+            int(get(phase, "n")), int(get(phase, "seed")), phase, int(get(phase, "step_count")),
+            State(float(get(phase, "time")), get(phase, "position"), get(phase, "orientation"),
+                  get(phase, "velocity"), get(phase, "angular_velocity")),
+            get(phase, "warm_keys"), get(phase, "warm_row_start"), get(phase, "warm_impulse"))
+            for phase in BED_PHASES}
+
+
+# ---- `granular bench step` on the shaken bed --------------------------------------------
+# Bytes one contact update of a sweep must move at least (read once, written once where
+# marked), 3D exact cone: normal and two tangents (9 doubles, 72 B), the two body indices
+# (2 x int64, 16 B), the two radii that make the lever arms r n (16 B), mu and the three
+# bounds (32 B), the contact's three impulses (read and written, 48 B), and the two bodies'
+# six velocities (read and written, 2 x 2 x 48 = 192 B).
+CONTACT_UPDATE_BYTES = 72 + 16 + 16 + 32 + 48 + 192
+
+
+def memory_bandwidth(megabytes: int = 256, repeats: int = 5) -> float:
+    """Bytes per second one core moves copying a large array (numpy copy: each byte read
+    once and written once, counted twice), best of `repeats`."""
+    source = np.ones(megabytes * 2**20 // 8)
+    target = np.empty_like(source)
+    best = np.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        np.copyto(target, source)
+        best = min(best, time.perf_counter() - start)
+    return 2.0 * source.nbytes / best
+
+
+def bed_step_benchmark(n: int = 1000, phase: str = "shaken", solver: str = "dual",
+                       tolerance: float | None = None, max_iterations: int | None = None,
+                       steps: int = 5, capture_solver: str = "dual",
+                       capture_tolerance: float = 1e-3, cache_dir="runs/bench_cache",
+                       bandwidth: float | None = None, log=None) -> dict:
+    """Median per-phase milliseconds of `steps` steps of the shaken bed (scene.presets.
+    shaken_bed) taken from its captured `phase` ('resting': after settling, 'shaken':
+    mid-shake) with `solver`, numba compilation excluded; ns per contact per iteration next
+    to the floor that `CONTACT_UPDATE_BYTES` at the measured memory bandwidth sets."""
+    if phase not in BED_PHASES:
+        raise ValueError(f"--phase must be one of {', '.join(BED_PHASES)} (got {phase!r})")
+    captures = capture_shaken_bed(n, capture_solver, capture_tolerance, cache_dir=cache_dir,
+                                  log=log)
+    sim = captures[phase].simulation(solver, tolerance, max_iterations)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # unsolved steps are counted below
+        # compile every kernel on a small bed first
+        shaken_bed_simulation(250, _make_solver(solver, tolerance, max_iterations)).run(2)
+        sim.run(steps)
+    hist = sim.history
+    bandwidth = memory_bandwidth() if bandwidth is None else bandwidth
+
+    def median_ms(field):
+        return 1e3 * float(np.median([getattr(s, field) for s in hist]))
+
+    contacts = float(np.median([s.contacts for s in hist]))
+    iterations = [s.iterations for s in hist]
+    per_update = [s.seconds_solve / max(s.contacts * s.iterations, 1) for s in hist]
+    buffers = _buffer_bytes(sim)
+    phases = ("neighbor", "assembly", "solve", "integrate")
+    result = dict(
+        n=n, phase=phase, solver=solver, tolerance=tolerance, max_iterations=max_iterations,
+        steps=steps, t=round(captures[phase].state.time, 6), contacts=int(contacts),
+        rows=int(np.median([s.rows for s in hist])),
+        **{f"ms_{p}": median_ms(f"seconds_{p}") for p in phases},
+        ms_step=1e3 * float(np.median([sum(getattr(s, f"seconds_{p}") for p in phases)
+                                       for s in hist])),
+        iterations=float(np.median(iterations)), iterations_max=int(max(iterations)),
+        residual=float(np.median([s.residual for s in hist])),
+        unsolved_steps=int(sum(not s.solved for s in hist)),
+        max_iteration_steps=int(sum(s.status.startswith("max iterations") for s in hist)),
+        ns_per_contact_iteration=1e9 * float(np.median(per_update)),
+        bandwidth_gb_s=bandwidth / 1e9,
+        floor_ns_per_contact_update=1e9 * CONTACT_UPDATE_BYTES / bandwidth,
+        buffer_bytes_per_body=buffers / sim.model.body_count,
+        buffer_bytes_per_contact=buffers / max(contacts, 1),
+        peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    )
+    result["floor_ratio"] = result["ns_per_contact_iteration"] \
+        / result["floor_ns_per_contact_update"]
+    return result

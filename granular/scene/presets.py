@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .builder import Scene
+from .generators import lattice_fill
 
 
 def brazil_nut_2d(small_count: int = 200, small_radius: float = 0.5, size_ratio: float = 3.0,
@@ -42,4 +43,42 @@ def brazil_nut_2d(small_count: int = 200, small_radius: float = 0.5, size_ratio:
     scene.add_body(big_centre, big_radius)
     scene.add_box([0.0, 0.0], [width, height], open_top=True,
                   amplitude=[0.0, amplitude], frequency=frequency)
+    return scene
+
+
+def shaken_bed(small_count: int = 1000, small_radius: float = 0.002,
+               intruder_radius: float = 0.006, friction: float = 0.5, density: float = 2500.0,
+               amplitude: float = 0.002, frequency: float = 15.0, settle: float = 0.3,
+               polydispersity: float = 0.1, seed: int = 0) -> Scene:
+    """The dense 3D bed of issue 11 (the benchmarks' shaken bed): `small_count` glass spheres
+    of radius `small_radius` (radii uniform in [(1 - polydispersity) r, r]) on a loose
+    lattice (gaps of 5% of a diameter) over one intruder of `intruder_radius` resting on the
+    floor centre, in an open square box ten small diameters wide at 1000 spheres, the width
+    growing as sqrt(small_count / 1000) so the bed depth (~9 diameters) stays the same at
+    every count. The box rests for `settle` seconds, then shakes vertically as
+    amplitude * sin(2 pi f (t - settle)) (defaults: 2 mm at 15 Hz, Gamma = 1.8)."""
+    rng = np.random.default_rng(seed)
+    width = 20.0 * small_radius * np.sqrt(small_count / 1000.0)
+    if width < 2.0 * (intruder_radius + 2.0 * small_radius):
+        raise ValueError(f"a bed of {small_count} spheres is {width:g} m wide, too narrow for "
+                         f"the intruder (diameter {2 * intruder_radius:g} m) and a sphere on "
+                         f"either side; use more spheres or a smaller intruder")
+    radii = small_radius * (1.0 - polydispersity * rng.random(small_count))
+    intruder = np.array([width / 2, width / 2, intruder_radius])
+    # tall enough for the lattice: a layer per (width / spacing)^2 spheres, with room to spare
+    per_layer = max(1, int((width - 2 * small_radius) // (2.1 * small_radius)) + 1) ** 2
+    height = 2.1 * small_radius * (small_count / per_layer + 4) + 2 * intruder_radius
+    lower, upper = np.zeros(3), np.array([width, width, height])
+    positions = lattice_fill(lower, upper, radii, spacing_factor=1.05,
+                             obstacles_x=intruder[None], obstacles_r=[intruder_radius],
+                             rng=rng)
+    # sideways jitter inside each site's 5% gap, so the lattice does not fall as a crystal
+    positions[:, :2] += (0.04 * small_radius) * (2.0 * rng.random((small_count, 2)) - 1.0)
+    positions[:, :2] = np.clip(positions[:, :2], radii[:, None], width - radii[:, None])
+    scene = Scene(dim=3)
+    scene.add_material("default", friction=friction, density=density)
+    scene.add_bodies(positions, radii)
+    scene.add_body(intruder, intruder_radius)
+    scene.add_box(lower, upper + [0.0, 0.0, amplitude], open_top=True,
+                  amplitude=[0.0, 0.0, amplitude], frequency=frequency, start=settle)
     return scene
