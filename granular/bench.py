@@ -228,6 +228,40 @@ def _run_step(args):
                 print()
 
 
+def run_log_summary(run_directory) -> dict:
+    """Totals of a run's log.jsonl: seconds per phase (all steps, and without the first,
+    which carries numba's compilation or cache load), iterations, capped and unsolved
+    steps."""
+    path = Path(run_directory) / "log.jsonl"
+    records = [json.loads(line) for line in path.read_text().splitlines()]
+    if not records:
+        raise ValueError(f"{path}: no steps logged")
+    phases = ("neighbor", "assembly", "solve", "integrate")
+    total = {p: sum(r[f"seconds_{p}"] for r in records) for p in phases}
+    later = {p: sum(r[f"seconds_{p}"] for r in records[1:]) for p in phases}
+    iterations = [r["iterations"] for r in records]
+    return dict(
+        run=str(run_directory), solver=records[-1]["solver"], steps=len(records),
+        t_end=records[-1]["t"], contacts_max=max(r["contacts"] for r in records),
+        **{f"s_{p}": total[p] for p in phases},
+        s_solve_plus_assembly=total["solve"] + total["assembly"],
+        s_solve_plus_assembly_after_first=later["solve"] + later["assembly"],
+        s_all_phases=sum(total.values()), s_all_phases_after_first=sum(later.values()),
+        ms_per_step_after_first=1e3 * sum(later.values()) / max(len(records) - 1, 1),
+        iterations_median=float(np.median(iterations)), iterations_max=int(max(iterations)),
+        # capped: by the solver, or by the first solver of a step a fallback then solved
+        capped_steps=sum("max iterations" in r["status"] for r in records),
+        unsolved_steps=sum(not r["solved"] for r in records),
+        fallback_steps=sum("fallback" in r["status"] for r in records))
+
+
+def _run_runlog(args):
+    for directory in args.runs:
+        print_result(run_log_summary(directory), args.json)
+        if not args.json:
+            print()
+
+
 def _run_friction(args):
     print_result(friction_cost_benchmark(args.dim, args.n, args.steps, args.solver), args.json)
 
@@ -287,6 +321,11 @@ def register_bench(sub) -> None:
             p.add_argument("--cone", choices=["polyhedral", "exact"], default="polyhedral",
                            help="pile: exact is the circular cone of eq. (18) (dual, clarabel)")
         p.set_defaults(func=func)
+    p = sub.add_parser("runlog", help="totals of finished runs' log.jsonl (seconds per phase, "
+                       "iterations, capped and unsolved steps)")
+    p.add_argument("runs", nargs="+", help="run directories")
+    p.add_argument("--json", action="store_true", help="one JSON object per run")
+    p.set_defaults(func=_run_runlog)
     from . import bench_solvers
     bench_solvers.register_bench(sub)
 

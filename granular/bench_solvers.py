@@ -11,6 +11,7 @@ per-step natural-map residual is measured the same way for every solver. CSV + P
 """
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import time
@@ -254,8 +255,233 @@ def plot_work_precision(rows, path):
     plt.close(fig)
 
 
+# ---- the shaken 3D bed (issue 11): what accuracy costs in the observables a user reads -----
+# (size: n small spheres, settle seconds, shakes at 15 Hz after it)
+BED_STUDY_SIZES = {"default": (1000, 0.3, 5), "small": (250, 0.15, 2), "quick": (250, 0.05, 0.5)}
+# what a user reads off each observable: errors below these are invisible in a plot or table
+BED_READING = dict(packing_error=1e-3,        # packing fraction, third decimal
+                   height_error=0.1e-3,       # intruder height [m]: 0.1 mm, 2.5% of a diameter
+                   penetration_error=5e-6,    # largest penetration while shaken [m]: 5 um
+                   energy_error=1e-2)         # energy, of its range over the run
+BED_OBSERVABLES = (("packing_error", "packing fraction after settling"),
+                   ("height_error", "intruder height after the shakes [m]"),
+                   ("penetration_error", "largest penetration while shaken [m]"),
+                   ("energy_error", "energy history (of its range)"))
+
+
+def bed_solver_families():
+    """(solver, cone) of the study: every registered solver that solves the exact cone
+    (eq. 18), and OSQP on the 8-facet polyhedral cone (eq. 16)."""
+    from .qp import SOLVERS, solver_by_name
+    families = [(name, "exact") for name in SOLVERS if "exact" in solver_by_name(name).cones]
+    if "osqp" in SOLVERS:
+        families.append(("osqp", "polyhedral"))
+    return families
+
+
+def _bed_packing(model, state, floor_z):
+    """Bulk packing fraction of a bed resting on the floor: its volume over the box section
+    times twice the volume-weighted mean height of the centres above the floor (a uniform
+    bed of depth H has its centres' mean at H/2), so no single top sphere sets it."""
+    volume = 4.0 / 3.0 * np.pi * model.radius**3
+    mean_z = float(np.sum(volume * (state.position[:, 2] - floor_z)) / np.sum(volume))
+    lower, upper = model.walls.point.min(axis=0), model.walls.point.max(axis=0)
+    return float(np.sum(volume) / (np.prod(upper[:2] - lower[:2]) * 2.0 * mean_z))
+
+
+def bed_run(n, settle, shakes, solver, cone="exact", tolerance=None, max_iterations=None,
+            budget_seconds=np.inf):
+    """One run of the shaken bed from its initial lattice: settle, then `shakes` shakes.
+    Returns costs and observables; a run past `budget_seconds` stops there and keeps only
+    its cost per simulated second (observables None)."""
+    from .bench import SHAKEN_BED_STEP, _make_solver
+    from .scene.presets import shaken_bed
+    model, state = shaken_bed(n, settle=settle).build()
+    sim = Simulation(model, state, step_size=SHAKEN_BED_STEP, cone=cone,
+                     solver=_make_solver(solver, tolerance, max_iterations))
+    settle_steps = int(round(settle / SHAKEN_BED_STEP))
+    total = settle_steps + int(round(shakes / (15.0 * SHAKEN_BED_STEP)))
+    intruder = int(np.argmax(model.radius))
+    floor = int(np.argmax(model.walls.normal[:, 2]))
+    energy, packing, stopped = [], None, False
+    start = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # unsolved steps are counted below
+        for k in range(total):
+            sim.step()
+            energy.append(sim.kinetic_energy() + sim.potential_energy())
+            if k + 1 == settle_steps:
+                packing = _bed_packing(model, state, 0.0)
+            if time.perf_counter() - start > budget_seconds and k + 1 < total:
+                stopped = True
+                break
+    seconds = time.perf_counter() - start
+    history = sim.history
+    floor_z = float(model.walls.points_at(state.time)[floor, 2])
+    statuses = [s.status for s in history]
+    return dict(
+        seconds=seconds, steps=len(history), simulated=len(history) * SHAKEN_BED_STEP,
+        seconds_per_simulated_second=seconds / (len(history) * SHAKEN_BED_STEP),
+        solve_fraction=float(sum(s.seconds_solve for s in history)) / seconds,
+        iterations=float(np.median([s.iterations for s in history])),
+        iterations_max=int(max(s.iterations for s in history)),
+        capped_steps=sum(s.startswith("max iterations") for s in statuses),
+        unsolved_steps=sum(not s.solved for s in history),
+        residual_median=float(np.median([s.residual for s in history])),
+        stopped_at_budget=stopped,
+        packing=None if stopped else packing,
+        height=None if stopped else float(state.position[intruder, 2] - floor_z),
+        # the scheme's own overlap while the bed crashes down from its lattice is the same
+        # for every solver: read the overlap of the shaken bed
+        penetration=None if stopped else max(0.0, -min(s.min_gap for s in
+                                                       history[settle_steps:])),
+        energy=None if stopped else np.array(energy))
+
+
+def _bed_errors(run, reference):
+    if run["stopped_at_budget"]:
+        return {key: None for key in BED_READING}
+    e_ref = reference["energy"]
+    return dict(packing_error=abs(run["packing"] - reference["packing"]),
+                height_error=abs(run["height"] - reference["height"]),
+                penetration_error=abs(run["penetration"] - reference["penetration"]),
+                energy_error=float(np.max(np.abs(run["energy"] - e_ref))
+                                   / max(np.ptp(e_ref), 1e-300)))
+
+
+def _bed_reference(n, settle, shakes, solver, tolerance, cache_dir, log):
+    """The tight reference run, cached (it is the same every time)."""
+    from .bench import SHAKEN_BED_VERSION
+    path = None
+    if cache_dir is not None:
+        path = Path(cache_dir) / (f"bed_reference_v{SHAKEN_BED_VERSION}_n{n}_settle{settle:g}_"
+                                  f"shakes{shakes:g}_{solver}_{tolerance:g}.npz")
+        if path.exists():
+            with np.load(path) as data:
+                return {k: (data[k] if data[k].ndim else data[k].item()) for k in data.files}
+    run = bed_run(n, settle, shakes, solver, "exact", tolerance)
+    log(f"reference {solver} at {tolerance:g}: {run['seconds']:.0f} s, "
+        f"{run['unsolved_steps']} unsolved steps")
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(path, **run)
+    return run
+
+
+def bed_knees(rows):
+    """Per (solver, cone): the cheapest run whose every observable error is within what a
+    user reads (BED_READING) or, where none is, within 1.5x of that family's best score
+    (score = the largest error / reading ratio). Marks row['knee']."""
+    for row in rows:
+        row["knee"] = False
+        errors = [row[k] for k in BED_READING]
+        row["score"] = None if None in errors else max(e / BED_READING[k] for k, e in
+                                                      zip(BED_READING, errors))
+    for family in {(r["solver"], r["cone"]) for r in rows}:
+        scored = [r for r in rows if (r["solver"], r["cone"]) == family
+                  and r["score"] is not None]
+        if not scored:
+            continue
+        good = max(1.0, 1.5 * min(r["score"] for r in scored))
+        knee = min((r for r in scored if r["score"] <= good),
+                   key=lambda r: r["seconds_per_simulated_second"])
+        knee["knee"] = True
+    return rows
+
+
+def bed_accuracy_study(out_dir, size="default", tolerances=(1e-1, 1e-2, 1e-3, 1e-4),
+                       caps=(), families=None, reference=("clarabel", 1e-10),
+                       budget_seconds=60.0, cache_dir="runs/bench_cache", log=print):
+    """Every (solver, cone) of `families` (default: bed_solver_families()) at each tolerance,
+    and at each iteration cap in `caps` (tolerance 1e-12, so the cap binds), on the shaken
+    bed; errors against the reference run. Writes bed_work_precision.csv and .png."""
+    n, settle, shakes = BED_STUDY_SIZES[size]
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    families = bed_solver_families() if families is None else families
+    for solver, cone in families:  # compile outside the timings
+        bed_run(250, 0.01, 0.1, solver, cone, 1e-2)
+    ref = _bed_reference(n, settle, shakes, *reference, cache_dir, log)
+    rows = []
+    settings = [(t, None) for t in tolerances] + [(1e-12, c) for c in caps]
+    for solver, cone in families:
+        for tolerance, cap in settings:
+            run = bed_run(n, settle, shakes, solver, cone, tolerance, cap, budget_seconds)
+            row = dict(n=n, solver=solver, cone=cone, tolerance=tolerance, max_iterations=cap,
+                       **{k: v for k, v in run.items() if k != "energy"},
+                       **_bed_errors(run, ref))
+            rows.append(row)
+            log(json.dumps(row))
+    bed_knees(rows)
+    reference_row = dict(n=n, solver=reference[0], cone="exact (reference)",
+                         tolerance=reference[1], max_iterations=None,
+                         **{k: v for k, v in ref.items() if k != "energy"},
+                         **{k: 0.0 for k in BED_READING}, knee=False, score=0.0)
+    with open(out_dir / "bed_work_precision.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows + [reference_row])
+    plot_bed_work_precision(rows, out_dir / "bed_work_precision.png",
+                            f"shaken bed: {n} spheres, {settle:g} s settling + {shakes:g} "
+                            f"shakes; reference {reference[0]} at {reference[1]:g} "
+                            f"({ref['seconds_per_simulated_second']:.0f} s per simulated s)")
+    return rows
+
+
+def plot_bed_work_precision(rows, path, title):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, 2, figsize=(12, 9))
+    families = sorted({(r["solver"], r["cone"]) for r in rows})
+    palette = plt.cm.tab10.colors
+    floor = 1e-12
+    for ax, (key, label) in zip(axes.ravel(), BED_OBSERVABLES):
+        for i, family in enumerate(families):
+            sel = [r for r in rows if (r["solver"], r["cone"]) == family and r[key] is not None]
+            sel.sort(key=lambda r: r["seconds_per_simulated_second"])
+            if not sel:
+                continue
+            x = [r["seconds_per_simulated_second"] for r in sel]
+            y = [max(r[key], floor) for r in sel]
+            color = palette[i % len(palette)]
+            ax.plot(x, y, "o-", color=color, label=f"{family[0]} ({family[1]})")
+            for r, xi, yi in zip(sel, x, y):
+                text = f"{r['tolerance']:g}" if r["max_iterations"] is None \
+                    else f"{r['max_iterations']} it"
+                ax.annotate(text, (xi, yi), fontsize=7, xytext=(3, 3),
+                            textcoords="offset points", color=color)
+                if r["knee"]:
+                    ax.plot([xi], [yi], "*", ms=18, color=color, mec="k", zorder=5)
+        ax.axhline(BED_READING[key], color="grey", ls=":", lw=1)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("wall seconds per simulated second (one core)")
+        ax.set_ylabel(f"error: {label}")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(f"{title}\nlabels: tolerance or iteration cap; star: the knee; dotted: what "
+                 f"a user reads")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def _run_accuracy(args):
-    tolerances = tuple(float(t) for t in args.tolerances.split(","))
+    if args.study == "bed":
+        given = args.tolerances or "1e-1,1e-2,1e-3,1e-4"
+        tolerances = tuple(float(t) for t in given.split(","))
+        caps = tuple(int(c) for c in args.caps.split(",")) if args.caps else ()
+        families = None if args.solvers is None else [
+            tuple(f.split(":")) if ":" in f else (f, "exact") for f in args.solvers.split(",")]
+        bed_accuracy_study(args.out, args.size, tolerances, caps, families,
+                           (args.reference, args.reference_tolerance), args.budget,
+                           args.cache_dir)
+        print(f"wrote {Path(args.out) / 'bed_work_precision.csv'} and bed_work_precision.png")
+        return
+    if args.size == "small":
+        raise ValueError("--size small is for --study bed; brazil_nut has default and quick")
+    tolerances = tuple(float(t) for t in (args.tolerances or "1e-2,1e-4,1e-6,1e-8").split(","))
     divisors = tuple(int(d) for d in args.h_divisors.split(","))
     accuracy_study(args.out, args.size, tolerances, divisors)
     print(f"wrote {Path(args.out) / 'work_precision.csv'} and work_precision.png")
@@ -269,9 +495,32 @@ def register_bench(sub) -> None:
                    help="target error (APGD stops on it; every solver is judged by it)")
     p.add_argument("--clarabel-tolerance", type=float, default=1e-10)
     p.set_defaults(func=_run_fclib)
-    p = sub.add_parser("accuracy", help="work-precision study: CSV + PNG")
+    p = sub.add_parser("accuracy", help="work-precision study: CSV + PNG",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--study", choices=["bed", "brazil_nut"], default="bed",
+                   help="bed: the shaken 3D bed of 1000 spheres (issue 11), every solver on "
+                   "the exact cone and OSQP on 8 facets, per tolerance and iteration cap; "
+                   "brazil_nut: small 2D and 3D Brazil nuts over h, cone and tolerance")
     p.add_argument("--out", default="runs/work_precision")
-    p.add_argument("--size", choices=["default", "quick"], default="default")
-    p.add_argument("--tolerances", default="1e-2,1e-4,1e-6,1e-8")
-    p.add_argument("--h-divisors", default="1,2,4", help="h = h0 / divisor")
+    p.add_argument("--size", choices=["default", "small", "quick"], default="default",
+                   help="bed: default 1000 spheres, 0.3 s settling + 5 shakes (~10-15 min); "
+                   "small: 250 spheres, 2 shakes (a quick look); quick: for tests")
+    p.add_argument("--tolerances", default=None,
+                   help="comma-separated (default: bed 1e-1,1e-2,1e-3,1e-4; brazil_nut "
+                   "1e-2,1e-4,1e-6,1e-8)")
+    p.add_argument("--caps", default="",
+                   help="bed: comma-separated iteration caps, each run at tolerance 1e-12 so "
+                   "the cap binds")
+    p.add_argument("--solvers", default=None,
+                   help="bed: comma-separated name[:cone] (default: every registered solver "
+                   "with the exact cone, and osqp:polyhedral)")
+    p.add_argument("--reference", default="clarabel", help="bed: the reference solver")
+    p.add_argument("--reference-tolerance", type=float, default=1e-10,
+                   help="bed: the reference solver's tolerance")
+    p.add_argument("--budget", type=float, default=60.0,
+                   help="bed: wall seconds a run may take; one past it stops and keeps only "
+                   "its cost")
+    p.add_argument("--cache-dir", default="runs/bench_cache",
+                   help="bed: where the reference run is kept")
+    p.add_argument("--h-divisors", default="1,2,4", help="brazil_nut: h = h0 / divisor")
     p.set_defaults(func=_run_accuracy)

@@ -37,3 +37,20 @@ def test_accuracy_study_writes_csv_and_png(tmp_path):
     # a tight tolerance is at least as close to the reference step's residual as a loose one
     tight = [r for r in rows if r["tolerance"] == 1e-6 and r["solver"] == "dual"]
     assert all(r["residual_median"] < 1e-5 for r in tight)
+
+
+def test_bed_study_converges_to_its_reference_and_reports_caps(tmp_path):
+    from granular.bench_solvers import BED_READING, bed_accuracy_study
+    rows = bed_accuracy_study(tmp_path, size="quick", tolerances=(1e-1, 1e-4), caps=(2,),
+                              families=[("dual", "exact")], reference=("dual", 1e-7),
+                              cache_dir=None, log=lambda *_: None)
+    loose, tight, capped = rows
+    # a tighter tolerance lands nearer the tight reference in what a user reads
+    assert tight["energy_error"] < loose["energy_error"]
+    assert tight["height_error"] < BED_READING["height_error"]
+    assert tight["capped_steps"] == 0 and capped["capped_steps"] == capped["steps"] > 0
+    assert sum(r["knee"] for r in rows) == 1
+    with open(tmp_path / "bed_work_precision.csv") as f:
+        written = list(csv.DictReader(f))
+    assert [r["solver"] for r in written] == ["dual"] * 4 and "reference" in written[-1]["cone"]
+    assert (tmp_path / "bed_work_precision.png").stat().st_size > 10_000

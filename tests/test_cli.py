@@ -13,7 +13,8 @@ def run(*args, **kwargs):
 
 
 def test_bench_step_prints_one_json_object():
-    out = run("bench", "step", "--dim", "2", "--n", "100", "--steps", "2", "--json")
+    out = run("bench", "step", "--scene", "pile", "--dim", "2", "--n", "100", "--steps", "2",
+              "--json")
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout.strip().splitlines()[-1])
     for key in ("ms_neighbor", "ms_assembly", "ms_solve", "contacts", "rows", "peak_rss_mb"):

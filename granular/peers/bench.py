@@ -43,6 +43,9 @@ def main(argv=None) -> int:
     parser.add_argument("--config", default=str(PRESET))
     parser.add_argument("--out", default=None, help="keep the runs here (default: a temp dir)")
     parser.add_argument("--timeout", type=float, default=3600.0)
+    parser.add_argument("--solvers", default=None,
+                        help="comma-separated run.solver.name values: granular runs once with "
+                        "each, side by side (default: the config's solver)")
     args = parser.parse_args(argv)
     count = args.count if args.count is not None else (None if args.full else 200)
     duration = args.duration if args.duration is not None else (None if args.full else 0.3)
@@ -55,9 +58,17 @@ def main(argv=None) -> int:
     print(f"3D Brazil nut ({args.config}): {n} spheres, {config['run']['duration']:g} s "
           f"simulated, granular h = {config['run']['step_size']:g} s; runs in {out}",
           flush=True)
-    granular = cmp.run_granular(config, out / "granular")
-    rows = [("granular (any E)", granular.time_step, granular.steps, granular.wall_time)]
-    print(f"  granular: {granular.wall_time:.2f} s", flush=True)
+    rows = []
+    for solver in (args.solvers.split(",") if args.solvers else [None]):
+        tag = "" if solver is None else f"-{solver}"
+        granular = cmp.run_granular(
+            config if solver is None else load_config(args.config,
+                                                      base + [f"run.solver.name={solver}"]),
+            out / f"granular{tag}")
+        label = "granular (any E)" if solver is None else f"granular {solver} (any E)"
+        rows.append((label, granular.time_step, granular.steps, granular.wall_time))
+        print(f"  {label}: {granular.wall_time:.2f} s", flush=True)
+    granular_wall = rows[0][3]
     for label, modulus in STIFFNESS:
         overrides = base + [f"materials.{k}.youngs_modulus={modulus!r}"
                             for k in range(len(config["materials"]))]
@@ -69,12 +80,12 @@ def main(argv=None) -> int:
             print(f"  {name} {label}: {run.wall_time:.2f} s ({run.steps} steps)", flush=True)
     print()
     print("| code | time step [s] | steps | wall time [s] | wall / simulated s | "
-          "ratio to granular |")
+          f"ratio to {rows[0][0].removesuffix(' (any E)')} |")
     print("|---|---|---|---|---|---|")
     simulated = config["run"]["duration"]
     for label, dt, steps, wall in rows:
         print(f"| {label} | {dt:.3g} | {steps} | {wall:.3g} | {wall / simulated:.4g} | "
-              f"{wall / granular.wall_time:.3g} |")
+              f"{wall / granular_wall:.3g} |")
     missing = [p for p in cmp.PEERS if cmp.PEERS[p].executable() is None]
     for name in missing:
         print(f"({name} not installed: {cmp.PEERS[name].INSTALL})")
