@@ -222,7 +222,8 @@ def _run_step(args):
             result = bed_step_benchmark(args.n, phase, solver, args.tolerance,
                                         args.max_iterations, args.steps, args.capture_solver,
                                         args.capture_tolerance, args.cache_dir, bandwidth,
-                                        log=None if args.json else print)
+                                        log=None if args.json else print,
+                                        tile_from=args.tile_from)
             print_result(result, args.json)
             if not args.json:
                 print()
@@ -305,6 +306,10 @@ def register_bench(sub) -> None:
                            "moments (once; cached in --cache-dir)")
             p.add_argument("--capture-tolerance", type=float, default=1e-3,
                            help="bed: the capture solver's tolerance")
+            p.add_argument("--tile-from", type=int, default=None,
+                           help="bed: build the n-sphere bed from k x k copies of the captured "
+                           "bed of this many spheres (n = k^2 x it; one intruder per tile) "
+                           "instead of simulating its settling, e.g. --n 100000 --tile-from 1000")
             p.add_argument("--cache-dir", default="runs/bench_cache",
                            help="bed: where captured moments are kept (npz per n)")
         else:
@@ -340,12 +345,13 @@ SHAKEN_BED_VERSION = 1              # in the cache file name: bump when the scen
 
 
 def shaken_bed_simulation(n: int = 1000, solver="dual", tolerance: float | None = None,
-                          max_iterations: int | None = None, seed: int = 0) -> Simulation:
-    """A Simulation of `scene.presets.shaken_bed(n)` at t = 0 with the exact cone (eq. 18),
-    h = 1/300 s, the default eps (a quarter of the median radius), restitution off; `solver`
-    is a registered name or a solver object."""
+                          max_iterations: int | None = None, seed: int = 0,
+                          tiles: int = 1) -> Simulation:
+    """A Simulation of `scene.presets.shaken_bed(n, tiles=tiles)` at t = 0 with the exact
+    cone (eq. 18), h = 1/300 s, the default eps (a quarter of the median radius), restitution
+    off; `solver` is a registered name or a solver object."""
     from .scene.presets import shaken_bed
-    model, state = shaken_bed(n, settle=SHAKEN_BED_SETTLE, seed=seed).build()
+    model, state = shaken_bed(n, settle=SHAKEN_BED_SETTLE, seed=seed, tiles=tiles).build()
     if isinstance(solver, str):
         solver = _make_solver(solver, tolerance, max_iterations)
     return Simulation(model, state, step_size=SHAKEN_BED_STEP, solver=solver, cone="exact")
@@ -362,11 +368,17 @@ class BedCapture:
     warm_keys: np.ndarray
     warm_row_start: np.ndarray
     warm_impulse: np.ndarray
+    tiles: int = 1           # k x k copies of the n-sphere bed (tile_capture)
+
+    @property
+    def spheres(self) -> int:
+        return self.n * self.tiles**2
 
     def simulation(self, solver="dual", tolerance: float | None = None,
                    max_iterations: int | None = None) -> Simulation:
         """A Simulation continuing from this moment (warm start included) with `solver`."""
-        sim = shaken_bed_simulation(self.n, solver, tolerance, max_iterations, self.seed)
+        sim = shaken_bed_simulation(self.n, solver, tolerance, max_iterations, self.seed,
+                                    self.tiles)
         sim.state = self.state.copy()
         sim.restore_warm_start(self.warm_keys, self.warm_row_start, self.warm_impulse,
                                self.step_count)
@@ -404,13 +416,67 @@ def _capture(sim, n, seed, phase) -> BedCapture:
                       data["row_start"].copy(), data["impulse"].copy())
 
 
+BED_WALLS = 5   # the open box: x low, x high, y low, y high, floor (Scene.add_box's order)
+
+
+def tile_capture(capture: BedCapture, tiles: int) -> BedCapture:
+    """The moment of `tiles` x `tiles` copies of a captured bed side by side in one box
+    (scene.presets.shaken_bed(..., tiles)): positions shifted tile by tile, velocities
+    copied, and the warm start carried over by contact id, body ids shifted per tile; the
+    contacts with the walls between tiles are dropped (the neighbour tile's spheres take
+    their place, cold-started)."""
+    from .scene.presets import bed_width
+    if capture.tiles != 1:
+        raise ValueError("tile a capture of one bed, not an already tiled one")
+    base = capture.state.position.shape[0]
+    width = bed_width(capture.n)
+    count = tiles * tiles * base
+    stride_old, stride_new = base + BED_WALLS, count + BED_WALLS
+    a, rest = np.divmod(capture.warm_keys, stride_old)
+    blocks = np.split(capture.warm_impulse, capture.warm_row_start[1:-1])
+    keys, impulses = [], []
+    states = []
+    for i in range(tiles):
+        for j in range(tiles):
+            shift = (i * tiles + j) * base
+            wall = rest - base
+            keep = (rest < base) | (wall == 4) | ((wall == 0) & (i == 0)) \
+                | ((wall == 1) & (i == tiles - 1)) | ((wall == 2) & (j == 0)) \
+                | ((wall == 3) & (j == tiles - 1))
+            other = np.where(rest < base, rest + shift, count + wall)
+            keys.append(((a + shift) * stride_new + other)[keep])
+            impulses.extend(b for b, k in zip(blocks, keep) if k)
+            moved = capture.state.copy()
+            moved.position[:, 0] += i * width
+            moved.position[:, 1] += j * width
+            states.append(moved)
+    keys = np.concatenate(keys)
+    order = np.argsort(keys, kind="stable")
+    impulses = [impulses[o] for o in order]
+    sizes = np.array([b.size for b in impulses], np.int64)
+    state = State(capture.state.time, *(np.vstack([getattr(s, f) for s in states]) for f in
+                                        ("position", "orientation", "velocity",
+                                         "angular_velocity")))
+    return BedCapture(capture.n, capture.seed, capture.phase, capture.step_count, state,
+                      keys[order], np.concatenate([[0], np.cumsum(sizes)]),
+                      np.concatenate(impulses) if impulses else np.zeros(0), tiles)
+
+
 def capture_shaken_bed(n: int = 1000, solver: str = "dual", tolerance: float = 1e-3,
                        seed: int = 0, cache_dir: str | Path | None = "runs/bench_cache",
-                       log=None) -> dict[str, BedCapture]:
+                       log=None, tile_from: int | None = None) -> dict[str, BedCapture]:
     """{'resting': ..., 'shaken': ...}: the bed after settling (t = 0.3 s) and mid-shake
     (t = 0.55 s), simulated with `solver` at `tolerance` (the moments' physics, not the
     solver under test). Cached as npz in cache_dir (None: no cache); a cached capture is
-    reused whatever solver made it (its file name says which)."""
+    reused whatever solver made it (its file says which). tile_from = m: n = k^2 m spheres
+    as k x k tiles of the captured m-sphere bed (tile_capture), not simulated."""
+    if tile_from is not None:
+        tiles = int(round(np.sqrt(n / tile_from)))
+        if tiles * tiles * tile_from != n:
+            raise ValueError(f"--tile-from {tile_from}: n = {n} is not a square number of "
+                             f"{tile_from}-sphere beds (e.g. {tiles * tiles * tile_from})")
+        base = capture_shaken_bed(tile_from, solver, tolerance, seed, cache_dir, log)
+        return {phase: tile_capture(c, tiles) for phase, c in base.items()}
     settle_steps = int(round(SHAKEN_BED_SETTLE / SHAKEN_BED_STEP))
     shake_steps = int(round(SHAKEN_BED_SHAKE / SHAKEN_BED_STEP))
     path = None
@@ -488,7 +554,8 @@ def bed_step_benchmark(n: int = 1000, phase: str = "shaken", solver: str = "dual
                        tolerance: float | None = None, max_iterations: int | None = None,
                        steps: int = 5, capture_solver: str = "dual",
                        capture_tolerance: float = 1e-3, cache_dir="runs/bench_cache",
-                       bandwidth: float | None = None, log=None) -> dict:
+                       bandwidth: float | None = None, log=None,
+                       tile_from: int | None = None) -> dict:
     """Median per-phase milliseconds of `steps` steps of the shaken bed (scene.presets.
     shaken_bed) taken from its captured `phase` ('resting': after settling, 'shaken':
     mid-shake) with `solver`, numba compilation excluded; ns per contact per iteration next
@@ -496,7 +563,7 @@ def bed_step_benchmark(n: int = 1000, phase: str = "shaken", solver: str = "dual
     if phase not in BED_PHASES:
         raise ValueError(f"--phase must be one of {', '.join(BED_PHASES)} (got {phase!r})")
     captures = capture_shaken_bed(n, capture_solver, capture_tolerance, cache_dir=cache_dir,
-                                  log=log)
+                                  log=log, tile_from=tile_from)
     sim = captures[phase].simulation(solver, tolerance, max_iterations)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # unsolved steps are counted below
@@ -515,7 +582,8 @@ def bed_step_benchmark(n: int = 1000, phase: str = "shaken", solver: str = "dual
     buffers = _buffer_bytes(sim)
     phases = ("neighbor", "assembly", "solve", "integrate")
     result = dict(
-        n=n, phase=phase, solver=solver, tolerance=tolerance, max_iterations=max_iterations,
+        n=n, tiles=captures[phase].tiles, phase=phase, solver=solver, tolerance=tolerance,
+        max_iterations=max_iterations,
         steps=steps, t=round(captures[phase].state.time, 6), contacts=int(contacts),
         rows=int(np.median([s.rows for s in hist])),
         **{f"ms_{p}": median_ms(f"seconds_{p}") for p in phases},

@@ -18,8 +18,8 @@ def test_step_benchmark_covers_every_solver(solver, cone):
 
 
 def test_bench_step_cli_accepts_dual(capsys):
-    assert main(["bench", "step", "--scene", "pile", "--solver", "dual", "--cone", "exact", "--n", "27",
-                 "--steps", "1", "--settle-steps", "1", "--json"]) == 0
+    assert main(["bench", "step", "--scene", "pile", "--solver", "dual", "--cone", "exact",
+                 "--n", "27", "--steps", "1", "--settle-steps", "1", "--json"]) == 0
     assert '"solver": "dual"' in capsys.readouterr().out
 
 

@@ -94,3 +94,33 @@ def test_bench_step_on_the_bed_reports_phases_iterations_and_the_floor(tmp_path,
     dual = lines[:2]
     assert sum(r["max_iteration_steps"] for r in dual) > 0
     assert all(r["unsolved_steps"] == r["max_iteration_steps"] for r in dual)
+
+
+def test_tiled_bed_carries_each_tiles_warm_start_and_drops_inner_walls():
+    from granular.bench import BED_WALLS, tile_capture
+    sim = shaken_bed_simulation(250, "dual", tolerance=1e-2)
+    sim.run(8)
+    base = _capture(sim, 250, 0, "resting")
+    tiled = tile_capture(base, 2)
+    n0, n = 251, 4 * 251
+    assert tiled.spheres == 1000 and tiled.state.position.shape == (n, 3)
+    width = 0.02
+    last = tiled.state.position[3 * n0:]
+    assert np.allclose(last, base.state.position + [width, width, 0.0])
+    assert np.all(np.diff(tiled.warm_keys) > 0)
+    a, rest = np.divmod(base.warm_keys, n0 + BED_WALLS)
+    pairs = rest < n0
+    walls = rest - n0
+    # every tile keeps its pairs; of the side walls each wall survives in two of four tiles
+    expected = 4 * pairs.sum() + 4 * np.sum(walls == 4) + 2 * np.sum(~pairs & (walls < 4))
+    assert tiled.warm_keys.size == expected
+    shift = 3 * n0
+    key = (a[pairs][0] + shift) * (n + BED_WALLS) + rest[pairs][0] + shift
+    k = int(np.searchsorted(tiled.warm_keys, key))
+    c = int(np.flatnonzero(pairs)[0])
+    assert tiled.warm_keys[k] == key
+    rows = slice(*tiled.warm_row_start[k:k + 2])
+    assert np.array_equal(tiled.warm_impulse[rows],
+                          base.warm_impulse[slice(*base.warm_row_start[c:c + 2])])
+    qp, _, warm_impulse = tiled.problem()
+    assert qp.n_rows > 3 * 4 * pairs.sum() and np.count_nonzero(warm_impulse) > 0

@@ -46,19 +46,28 @@ def brazil_nut_2d(small_count: int = 200, small_radius: float = 0.5, size_ratio:
     return scene
 
 
+def bed_width(small_count: int, small_radius: float = 0.002) -> float:
+    """The shaken bed's box width: ten small diameters at 1000 spheres, growing as
+    sqrt(small_count / 1000) so the bed depth stays the same."""
+    return 20.0 * small_radius * np.sqrt(small_count / 1000.0)
+
+
 def shaken_bed(small_count: int = 1000, small_radius: float = 0.002,
                intruder_radius: float = 0.006, friction: float = 0.5, density: float = 2500.0,
                amplitude: float = 0.002, frequency: float = 15.0, settle: float = 0.3,
-               polydispersity: float = 0.1, seed: int = 0) -> Scene:
+               polydispersity: float = 0.1, seed: int = 0, tiles: int = 1) -> Scene:
     """The dense 3D bed of issue 11 (the benchmarks' shaken bed): `small_count` glass spheres
     of radius `small_radius` (radii uniform in [(1 - polydispersity) r, r]) on a loose
     lattice (gaps of 5% of a diameter) over one intruder of `intruder_radius` resting on the
     floor centre, in an open square box ten small diameters wide at 1000 spheres, the width
     growing as sqrt(small_count / 1000) so the bed depth (~9 diameters) stays the same at
     every count. The box rests for `settle` seconds, then shakes vertically as
-    amplitude * sin(2 pi f (t - settle)) (defaults: 2 mm at 15 Hz, Gamma = 1.8)."""
+    amplitude * sin(2 pi f (t - settle)) (defaults: 2 mm at 15 Hz, Gamma = 1.8).
+    tiles = k > 1: k x k copies of that bed side by side in one box k times as wide (bodies
+    tile by tile, each tile's spheres then its intruder), e.g. 10^5 spheres from 100 beds of
+    1000 whose settled state bench.tile_capture copies."""
     rng = np.random.default_rng(seed)
-    width = 20.0 * small_radius * np.sqrt(small_count / 1000.0)
+    width = bed_width(small_count, small_radius)
     if width < 2.0 * (intruder_radius + 2.0 * small_radius):
         raise ValueError(f"a bed of {small_count} spheres is {width:g} m wide, too narrow for "
                          f"the intruder (diameter {2 * intruder_radius:g} m) and a sphere on "
@@ -77,8 +86,12 @@ def shaken_bed(small_count: int = 1000, small_radius: float = 0.002,
     positions[:, :2] = np.clip(positions[:, :2], radii[:, None], width - radii[:, None])
     scene = Scene(dim=3)
     scene.add_material("default", friction=friction, density=density)
-    scene.add_bodies(positions, radii)
-    scene.add_body(intruder, intruder_radius)
+    for i in range(tiles):
+        for j in range(tiles):
+            offset = np.array([i * width, j * width, 0.0])
+            scene.add_bodies(positions + offset, radii)
+            scene.add_body(intruder + offset, intruder_radius)
+    upper[:2] *= tiles
     scene.add_box(lower, upper + [0.0, 0.0, amplitude], open_top=True,
                   amplitude=[0.0, 0.0, amplitude], frequency=frequency, start=settle)
     return scene
