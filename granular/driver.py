@@ -35,7 +35,7 @@ def make_simulation(config: dict, model, state) -> Simulation:
     run = config["run"]
     solver_config = run["solver"]
     solver = solver_by_name(solver_config["name"], solver_config["tolerance"],
-                            solver_config["max_iterations"])
+                            solver_config["max_iterations"], dim=model.dim, cone=run["cone"])
     return Simulation(model, state, solver=solver, settings=step_settings(run))
 
 

@@ -93,15 +93,35 @@ def main(argv=None):
     start = time.perf_counter()
     captured = capture(args.n, args.cache, args.progress)
     print(f"captured in {time.perf_counter() - start:.1f} s")
-    from granular.qp import contact_residuals
+    from granular.qp import ClarabelSolver, contact_residuals, solver_by_name
+    from granular.qp._dual_kernels import transpose_times_minus
+    config = bed_config(args.n)
+    model, state = build_scene(config).build()
+    sqrt_mass = make_simulation(config, model, state).sqrt_mass
+    contenders = [("dual", 1e-4, None), ("dual", 1e-2, None), ("gauss_seidel", 1e-2, None),
+                  ("gauss_seidel", 1e-3, 300)]
     for name, (qp, wx, wi) in captured.items():
-        cold = contact_residuals(qp, -qp.q, np.zeros(qp.n_rows))["relative"]
-        from granular.qp._dual_kernels import transpose_times_minus
+        contacts = qp.row_start.shape[0] - 1
         x = np.empty(qp.n_vars)
         transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, wi, qp.q, x)
+        cold = contact_residuals(qp, -qp.q, np.zeros(qp.n_rows))["relative"]
         warm = contact_residuals(qp, x, wi)["relative"]
-        print(f"{name}: {qp.row_start.shape[0] - 1} contacts, {qp.n_rows} rows; "
-              f"residual cold {cold:.3g}, warm {warm:.3g}")
+        reference = ClarabelSolver(tolerance=1e-9).solve(qp, wx, wi)
+        linear = (reference.x / sqrt_mass).reshape(-1, 6)[:, :3]   # body velocities, m/s
+        print(f"{name}: {contacts} contacts, {qp.n_rows} rows; residual at the stepper's warm "
+              f"start {warm:.3g}, at zero {cold:.3g}; Clarabel reference {reference.status}")
+        for solver_name, tolerance, cap in contenders:
+            solver = solver_by_name(solver_name, tolerance, cap)
+            solver.solve(qp, wx, wi)                       # compile, fill buffers
+            start = time.perf_counter()
+            result = solver.solve(qp, wx, wi)
+            seconds = time.perf_counter() - start
+            error = np.abs((result.x / sqrt_mass).reshape(-1, 6)[:, :3] - linear).max()
+            print(f"  {solver_name:13s} tol {tolerance:.0e}: {1e3 * seconds:8.1f} ms, "
+                  f"{result.iterations:5d} iterations, {1e9 * seconds / (contacts * max(result.iterations, 1)):6.0f} "
+                  f"ns/contact/iteration, residual {result.residual:.2e}, "
+                  f"largest body velocity error {1e3 * error:.3f} mm/s, {result.status}",
+                  flush=True)
 
 
 if __name__ == "__main__":

@@ -219,3 +219,109 @@ def test_slide_to_roll_with_gauss_seidel(dim, cone):
     k = 0.5 if dim == 2 else 0.4
     assert state.velocity[0, 0] / v0 == pytest.approx(1.0 / (1.0 + k), rel=1e-6)
     assert abs(state.position[0, -1] - r) < 1e-8
+
+
+def hollow_pile(nx=6, layers=6, r=0.01, friction=0.5):
+    """Spheres of one size stacked layer on layer, each upper sphere in the hollow of four
+    below (body-centred tetragonal), in a box: a dense pile at rest from the first step."""
+    scene = Scene(dim=3)
+    scene.add_material("default", friction=friction)
+    for k in range(layers):
+        shift = r if k % 2 else 0.0
+        for i in range(nx - (k % 2)):
+            for j in range(nx - (k % 2)):
+                scene.add_body([r + 2 * r * i + shift, r + 2 * r * j + shift,
+                                r + k * r * np.sqrt(2)], r)
+    scene.add_box(np.zeros(3), [2 * r * nx, 2 * r * nx, 10 * r * layers], open_top=True)
+    return scene.build()
+
+
+@pytest.mark.parametrize("cone", ["polyhedral", "exact"])
+def test_resting_pile_warm_start(cone):
+    """Issue 11: the stepper's warm start (impulses mapped by contact id, scaled) starts a
+    resting pile's step far below the cold residual, and Gauss-Seidel then needs at most 10
+    sweeps (exact cone; the polyhedral one in the median: its 8 facet rows per contact are
+    nearly parallel, and a few steps take more)."""
+    model, state = hollow_pile()
+    capture = Capture(GaussSeidelSolver(max_iterations=3000))
+    sim = Simulation(model, state, 1e-3, solver=capture, cone=cone, on_unsolved="raise")
+    sim.run(40)
+    qp = capture.qp
+    from granular.qp._dual_kernels import transpose_times_minus
+    x = np.empty(qp.n_vars)
+    transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, capture.warm_impulse, qp.q, x)
+    warm = contact_residuals(qp, x, capture.warm_impulse)["relative"]
+    cold = contact_residuals(qp, -qp.q, np.zeros(qp.n_rows))["relative"]
+    assert warm <= 0.1 * cold
+    sweeps = [s.iterations for s in sim.history[-20:]]
+    if cone == "exact":
+        assert max(sweeps) <= 10
+    else:
+        assert np.median(sweeps) <= 10
+    assert np.abs(state.velocity).max() < 1e-2 * 9.81e-3     # at rest: << h g
+
+
+def test_tangent_basis_stays_put_near_axes():
+    """The warm start's tangential impulses are in the contact's tangent basis: noise on a
+    near-axis normal (every contact of a stacked pile, a floor, a side wall) must not turn
+    the basis. It turns only where two components of n are equal and largest."""
+    from granular.qp._kernels import tangent_basis
+    rng = np.random.default_rng(5)
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            base = np.zeros(3)
+            base[axis] = sign
+            normals = base + 1e-6 * rng.normal(size=(200, 3))
+            normals /= np.linalg.norm(normals, axis=1)[:, None]
+            first = np.zeros((200, 3))
+            for c in range(200):
+                t1, t2 = np.zeros(3), np.zeros(3)
+                tangent_basis(normals, c, t1, t2)
+                first[c] = t1
+                assert abs(t1 @ normals[c]) < 1e-12 and abs(t2 @ normals[c]) < 1e-12
+                assert np.cross(normals[c], t1) @ t2 == pytest.approx(1.0)
+            assert np.all(np.abs(first - first[0]) < 1e-5)
+
+
+def test_scaled_warm_start_minimises_the_dual_objective():
+    """scale_warm_start picks s >= 0 minimising 1/2 |s A^T gamma - q|^2 - s l.gamma: no
+    other multiple does better, and doubled (stale) impulses come back to the original."""
+    from granular.qp.dual_solver import scale_warm_start
+    qp, _, _, sim = captured_qp(3, "exact")
+    A = qp.matrix()
+    gamma = 2.0 * sim.impulse
+
+    def dual(g):
+        return 0.5 * float(np.sum((A.T @ g - qp.q) ** 2)) - float(qp.lower @ g)
+
+    scaled = gamma.copy()
+    x = A.T @ scaled - qp.q
+    s = scale_warm_start(qp, scaled, x)
+    assert np.allclose(x, A.T @ scaled - qp.q)
+    for other in (0.0, 0.9 * s, 1.1 * s, 1.0):
+        assert dual(scaled) <= dual(other * gamma) + 1e-15
+    assert 0.3 < s < 0.7
+
+
+def test_auto_picks_a_real_solver_and_config_defaults_keep_the_solvers_own():
+    """run.solver.name defaults to auto; auto returns a real solver chosen by dimension and
+    cone; a null tolerance or iteration limit leaves the chosen solver's own default."""
+    from granular.config.loader import load_config
+    from granular.driver import make_simulation
+    from granular.qp import DualSolver, GaussSeidelSettings, solver_by_name
+    assert solver_by_name("auto", dim=3, cone="exact").name == "gauss_seidel"
+    assert solver_by_name("auto", dim=3, cone="polyhedral").name == "dual"
+    assert solver_by_name("auto", dim=2, cone="exact").name == "dual"
+    with pytest.raises(ValueError, match="give dim"):
+        solver_by_name("auto")
+    config = load_config({"dim": 3, "bodies": [{"kind": "single", "position": [0, 0, 0.1],
+                                                "radius": 0.01}],
+                          "container": {"kind": "floor", "lower": [0, 0, 0]},
+                          "run": {"step_size": 1e-3, "duration": 0.01, "cone": "exact"}})
+    assert config["run"]["solver"]["name"] == "auto"
+    assert config["run"]["solver"]["tolerance"] is None
+    model, state = granular.scene.from_config.build_scene(config).build()
+    sim = make_simulation(config, model, state)
+    assert isinstance(sim.solver, GaussSeidelSolver)
+    assert sim.solver.settings == GaussSeidelSettings()
+    assert solver_by_name("dual", None, None).settings.tolerance == DualSolver().settings.tolerance

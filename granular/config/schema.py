@@ -18,7 +18,8 @@ REQUIRED = object()  # marks a field without default
 @dataclass
 class Field:
     name: str
-    kind: str   # "float", "int", "bool", "str", "choice", "float|null", "vector|" (dim numbers or null)
+    kind: str   # "float", "int", "bool", "str", "choice", "float|null", "int|null",
+    #             "vector|" (dim numbers or null)
     doc: str
     default: Any = REQUIRED
     unit: str = ""
@@ -32,7 +33,7 @@ class Field:
             return "one of " + ", ".join(repr(c) for c in self.choices)
         text = {"float": "a number", "int": "a whole number", "bool": "true or false",
                 "str": "a string", "vector|": "a list of dim numbers",
-                "float|null": "a number or null"}[self.kind]
+                "float|null": "a number or null", "int|null": "a whole number or null"}[self.kind]
         if self.minimum is not None:
             text += f" {'>' if self.exclusive_minimum else '>='} {self.minimum:g}"
         if self.maximum is not None:
@@ -46,7 +47,7 @@ class Field:
             shown = given if not isinstance(given, str) else repr(given)
             raise ConfigError(f"{key}: got {shown}; {reason or 'expected ' + self.valid_text()}")
 
-        if self.kind in ("float|null", "vector|") and value is None:
+        if self.kind in ("float|null", "int|null", "vector|") and value is None:
             return None
         if self.kind in ("float", "float|null"):
             if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -54,7 +55,7 @@ class Field:
             value = float(value)
             if not math.isfinite(value):
                 fail()
-        elif self.kind == "int":
+        elif self.kind in ("int", "int|null"):
             if isinstance(value, bool) or not isinstance(value, int):
                 if isinstance(value, float) and value.is_integer():
                     value = int(value)

@@ -121,15 +121,22 @@ SETTLE = Section("settle", "A first phase with the drive off, for poured or loos
     Field("duration", "float", "length of the settling phase", 0.0, "s", minimum=0),
 ])
 
-SOLVER = Section("solver", "The QP solver of eq. (16).", [
-    Field("name", "choice", "osqp: OSQP on the polyhedral QP (eq. 16); dual: matrix-free "
-          "accelerated projected gradient on its dual (eq. 16 or 18, large scenes); clarabel: "
-          "interior point (eq. 16 or 18, the accuracy reference)", "osqp",
-          choices=("osqp", "dual", "clarabel", "gauss_seidel")),
-    Field("tolerance", "float", "absolute and relative tolerance", 1e-6, minimum=0,
-          exclusive_minimum=True),
-    Field("max_iterations", "int", "iteration limit (an unsolved step is retried with 10x)",
-          20000, minimum=1),
+SOLVER = Section("solver", "The QP solver of eq. (16) (docs/solvers.md). Each solver has its "
+                 "own tolerance, iteration limit and retry; null keeps the solver's own.", [
+    Field("name", "choice", "auto: chosen by dimension and cone (3D exact cone: gauss_seidel; "
+          "otherwise dual; qp/auto.py); gauss_seidel: projected Gauss-Seidel with exact "
+          "local solves (eq. 16 or 18); dual: matrix-free accelerated projected gradient on "
+          "the dual (eq. 16 or 18); osqp: OSQP on the polyhedral QP (eq. 16); clarabel: "
+          "interior point (eq. 16 or 18, the accuracy reference)", "auto",
+          choices=("auto", "gauss_seidel", "dual", "osqp", "clarabel")),
+    Field("tolerance", "float|null", "null: the solver's default. gauss_seidel: largest "
+          "contact-velocity change of the last sweep over the step's load speed (1e-2); dual: "
+          "relative natural-map residual (1e-6); osqp: eps_abs = eps_rel (1e-6); clarabel: "
+          "gap and feasibility (1e-8)", None, minimum=0, exclusive_minimum=True),
+    Field("max_iterations", "int|null", "null: the solver's default. A step short of the "
+          "tolerance is retried once, longer: gauss_seidel 300 sweeps, then 2 x 300 more; "
+          "dual 5000, then 5 x 5000 from its best iterate; osqp 20000, then 10 x 20000; "
+          "clarabel 200, then 5 x 200", None, minimum=1),
     Field("fallback", "choice", "solver for a step still unsolved after the retry (its "
           "status in log.jsonl then reads `fallback clarabel: ...`); none: no fallback",
           "clarabel", choices=("clarabel", "none")),
@@ -152,7 +159,7 @@ RUN = Section("run", "Time stepping.", [
     Field("cone_facets", "int", "facets m of the polyhedral cone in 3D (2D is exact with 2)",
           8, minimum=3),
     Field("cone", "choice", "friction cone: polyhedral (eq. 16, cone_facets rows) or exact "
-          "(the circular cone of eq. 18; needs solver dual or clarabel)", "polyhedral",
+          "(the circular cone of eq. 18; any solver but osqp)", "polyhedral",
           choices=("polyhedral", "exact")),
     Field("on_unsolved", "choice", "a step the solver does not solve: warn and go on, or stop",
           "warn", choices=("warn", "raise")),

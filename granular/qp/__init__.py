@@ -13,10 +13,17 @@ SOLVERS = {"osqp": (OSQPSolver, OSQPSettings), "dual": (DualSolver, DualSettings
 
 
 def solver_by_name(name: str, tolerance: float | None = None,
-                   max_iterations: int | None = None):
-    """A step solver by its config name; None keeps that solver's default setting."""
+                   max_iterations: int | None = None, *, dim: int | None = None,
+                   cone: str = "polyhedral"):
+    """A step solver by its config name; None keeps that solver's default setting. "auto"
+    picks by the scene's dimension and cone (qp/auto.py), so it needs dim."""
+    if name == "auto":
+        if dim is None:
+            raise ValueError("solver 'auto' chooses by the scene: give dim")
+        from .auto import auto_solver
+        return auto_solver(dim, cone, tolerance, max_iterations)
     if name not in SOLVERS:
-        raise ValueError(f"unknown solver {name!r}; one of: {', '.join(SOLVERS)}")
+        raise ValueError(f"unknown solver {name!r}; one of: auto, {', '.join(SOLVERS)}")
     solver, settings = SOLVERS[name]
     given = dict(tolerance=tolerance, max_iterations=max_iterations)
     return solver(settings(**{k: v for k, v in given.items() if v is not None}))

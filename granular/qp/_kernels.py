@@ -23,8 +23,13 @@ from numba import njit
 
 @njit(cache=True, inline="always")
 def tangent_basis(normal, c, t1, t2):
-    """Orthonormal tangents of contact c. 3D: t1 = e x n / |e x n| for the axis e along which
-    n is smallest (well conditioned; an in-plane normal gets an in-plane t1), t2 = n x t1."""
+    """Orthonormal tangents of contact c. 3D: t1 = e x n / |e x n| with e the axis after
+    (cyclically) the one along which n is largest, t2 = n x t1. Well conditioned (|e x n|^2
+    >= 1/2), and the same basis while a normal wanders near an axis: the basis only changes
+    where two components of n are equal and largest (45 degrees between axes). (Choosing e
+    as the axis along which n is smallest flipped t1 by 90 degrees whenever noise swapped
+    the two small components of a near-axis normal, e.g. every few steps for 1% of a resting
+    pile's contacts, so the warm start's tangential impulses pointed the wrong way.)"""
     dim = normal.shape[1]
     if dim == 2:
         t1[0] = -normal[c, 1]
@@ -32,11 +37,11 @@ def tangent_basis(normal, c, t1, t2):
         return
     nx, ny, nz = normal[c, 0], normal[c, 1], normal[c, 2]
     ax, ay, az = abs(nx), abs(ny), abs(nz)
-    if ax <= ay and ax <= az:      # e = x: e x n = (0, -nz, ny)
+    if az >= ax and az >= ay:      # z largest, e = x: e x n = (0, -nz, ny)
         t1[0], t1[1], t1[2] = 0.0, -nz, ny
-    elif ay <= az:                 # e = y: e x n = (nz, 0, -nx)
+    elif ax >= ay:                 # x largest, e = y: e x n = (nz, 0, -nx)
         t1[0], t1[1], t1[2] = nz, 0.0, -nx
-    else:                          # e = z: e x n = (-ny, nx, 0)
+    else:                          # y largest, e = z: e x n = (-ny, nx, 0)
         t1[0], t1[1], t1[2] = -ny, nx, 0.0
     s = np.sqrt(t1[0] ** 2 + t1[1] ** 2 + t1[2] ** 2)
     t1[0] /= s

@@ -165,7 +165,9 @@ def dense_reference(model, contacts, h, free_momentum, wall_velocity, cone_facet
             t1, t2 = np.array([-n[1], n[0]]), np.zeros(2)
         else:
             e = np.zeros(3)
-            e[np.argmin(np.abs(n))] = 1.0
+            a = np.abs(n)   # the axis after the largest component (qp/_kernels.tangent_basis)
+            largest = 2 if a[2] >= a[0] and a[2] >= a[1] else (0 if a[0] >= a[1] else 1)
+            e[(largest + 1) % 3] = 1.0
             t1 = np.cross(e, n)
             t1 /= np.linalg.norm(t1)
             t2 = np.cross(n, t1)

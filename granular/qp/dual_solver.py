@@ -107,6 +107,22 @@ def _reference_velocity(qp, work=None) -> float:
     return v_ref if v_ref > 0.0 else 1.0
 
 
+def scale_warm_start(qp, gamma: np.ndarray, x: np.ndarray) -> float:
+    """Replace a warm start gamma (with x = A^T gamma - q) by its best multiple s gamma, the
+    minimiser of the dual objective 1/2 |s A^T gamma - q|^2 - s l.gamma over s >= 0 (K is a
+    cone, so s gamma stays in it). Impulses carried over from a step with an impact (a bed
+    landing on a rising floor) are several times what the next step needs: on issue 11's
+    shaken bed s = 0.24, and Gauss-Seidel from the scaled start needs 109 sweeps instead of
+    396 (155 from zero). At rest s is 1 to 1e-3. Both arrays change in place; returns s."""
+    atg = x + qp.q
+    norm = float(atg @ atg)
+    scale = max((float(qp.q @ atg) + float(qp.lower @ gamma)) / norm, 0.0) if norm > 0 else 0.0
+    gamma *= scale
+    np.multiply(atg, scale, out=x)
+    x -= qp.q
+    return scale
+
+
 class DualSolver:
     """APGD on the dual of eq. (16) or eq. (18), warm-started from the impulses the stepper
     maps over by persistent contact id. `Simulation(model, state, h, solver=DualSolver())`."""
@@ -135,6 +151,9 @@ class DualSolver:
         gamma = np.array(warm_impulse, dtype=float, copy=True)
         if gamma.shape[0] != qp.n_rows or not np.all(np.isfinite(gamma)):
             gamma = np.zeros(qp.n_rows)
+        kernels.project(gamma, gamma, qp.row_start, mu, exact)
+        kernels.transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q, w["x"])
+        scale_warm_start(qp, gamma, w["x"])
         iterations = 0
         attempts = ((s.max_iterations, self._lipschitz),
                     (s.max_iterations * s.retry_factor, None))

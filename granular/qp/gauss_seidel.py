@@ -6,7 +6,8 @@ friction facets, rolling facets) and the Coulomb cones of eq. (18), 2D and 3D. E
 
 1. one O(nnz) pass copies every contact's rows of A into a dense block with its columns
    (_gauss_seidel_kernels.gather_blocks) and forms W_c = B_c B_c^T;
-2. x = A^T gamma_warm - q from the stepper's warm start (impulses mapped by contact id);
+2. x = A^T gamma_warm - q from the stepper's warm start (impulses mapped by contact id),
+   scaled by the best multiple (dual_solver.scale_warm_start);
 3. sweeps: each contact in turn solves its own small problem exactly against the current x
    (the closed form for spheres and disks, see the kernels) and adds B_c^T (change) to x.
    Sweeps alternate forward and backward (symmetric Gauss-Seidel), so a load met at one end
@@ -35,7 +36,7 @@ import numpy as np
 
 from . import _gauss_seidel_kernels as kernels
 from ._dual_kernels import project
-from .dual_solver import contact_residuals, _cone_data
+from .dual_solver import contact_residuals, scale_warm_start, _cone_data
 from .solver import SolveResult, SolveStatus, free_flight
 
 
@@ -137,6 +138,7 @@ class GaussSeidelSolver:
         kernels.initial_velocity(blocks["block"], blocks["cols"], blocks["block_start"],
                                  blocks["col_start"], qp.row_start, blocks["width"], gamma,
                                  qp.q, x)
+        scale_warm_start(qp, gamma, x)
         v_load = kernels.load_speed(blocks["block"], blocks["cols"], qp.row_start,
                                     blocks["block_start"], blocks["col_start"],
                                     blocks["width"], qp.lower, qp.q)

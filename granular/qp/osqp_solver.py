@@ -1,6 +1,10 @@
 """OSQP on the mass-scaled QP of eq. (16), reused across steps and warm-started."""
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import os
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +27,27 @@ class OSQPSettings:
     polish: bool = True
     retry_factor: int = 10       # an unsolved step is retried with this many more iterations
     check_every: int = 5         # iterations between termination checks (warm starts stop early)
+
+
+_LIBC = ctypes.CDLL(None)
+
+
+@contextlib.contextmanager
+def _c_stdout_silenced():
+    """OSQP's C code prints "Polishing not needed - no active set detected at optimal point"
+    whatever `verbose` says (when no row is active at the solution): point the process's
+    stdout at /dev/null around the solve, flushing C's buffer before it is put back."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    sink = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(sink, 1)
+        yield
+    finally:
+        _LIBC.fflush(None)
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(sink)
 
 
 class OSQPSolver:
@@ -63,14 +88,16 @@ class OSQPSolver:
         else:
             self._solver.update(q=qp.q, l=qp.lower, u=upper, Ax=qp.values)
         self._solver.warm_start(x=warm_x, y=-warm_impulse)
-        result = self._solver.solve(raise_error=False)
+        with _c_stdout_silenced():
+            result = self._solver.solve(raise_error=False)
         iterations = result.info.iter
         if result.info.status_val != _SOLVED:
             # failure policy: retry once, longer, from the partial solution; report if still short
             self._solver.update_settings(
                 max_iter=self.settings.max_iterations * self.settings.retry_factor)
             self._solver.warm_start(x=result.x, y=result.y)
-            result = self._solver.solve(raise_error=False)
+            with _c_stdout_silenced():
+                result = self._solver.solve(raise_error=False)
             iterations += result.info.iter
             self._solver.update_settings(max_iter=self.settings.max_iterations)
         code = int(result.info.status_val)
