@@ -23,7 +23,8 @@ def base():
 def test_defaults_are_filled_in_and_typed():
     config = load_config(base())
     assert config["run"]["cone_facets"] == 8
-    assert config["run"]["solver"]["tolerance"] == 1e-6
+    assert config["run"]["solver"]["name"] == "auto"
+    assert config["run"]["solver"]["tolerance"] is None      # the chosen solver's own
     assert config["output"]["frame_interval"] == pytest.approx(0.01)  # at least one step
     assert config["materials"][0]["name"] == "default"
     assert config["bodies"][0]["size"] == {**config["bodies"][0]["size"], "distribution": "mono",
