@@ -32,7 +32,7 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         text = action.help or ""
         default = action.default
         if not action.option_strings or "default" in text or default is None or \
-                isinstance(default, bool) or default is argparse.SUPPRESS or default == []:
+                isinstance(default, bool) or default is argparse.SUPPRESS or default in ([], ""):
             return text
         return f"{text} (default: %(default)s)"
 

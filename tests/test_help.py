@@ -23,7 +23,7 @@ def test_every_option_has_help_and_shows_its_default():
             label = f"{name} {'/'.join(action.option_strings) or action.dest}"
             assert action.help and len(action.help) > 5, f"{label} has no help"
             default = action.default
-            if action.option_strings and default not in (None, [], argparse.SUPPRESS) \
+            if action.option_strings and default not in (None, [], "", argparse.SUPPRESS) \
                     and not isinstance(default, bool):
                 shown = parser.formatter_class(name)._get_help_string(action) % vars(action)
                 assert "default" in shown, f"{label}: default {default!r} not shown"
