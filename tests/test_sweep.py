@@ -146,3 +146,15 @@ def test_an_interrupted_point_is_resumed(tmp_path, monkeypatch, capsys):
     rows = read_summary(run_sweep(path, tmp_path / "split", quiet=False))
     assert "point 1/1 (drive.gamma=2.5): resumed" in capsys.readouterr().err
     assert rows[0]["final_intruder_height"] == reference[0]["final_intruder_height"]
+
+
+def test_mpiexec_without_mpi4py_is_refused_before_any_run(tmp_path, monkeypatch):
+    """Without mpi4py every copy mpiexec starts would run the whole grid into the same
+    directories."""
+    monkeypatch.setitem(sys.modules, "mpi4py", None)
+    monkeypatch.setenv("OMPI_COMM_WORLD_SIZE", "4")
+    path = write_sweep(tmp_path, {"drive.gamma": [0.5]})
+    with pytest.raises(ConfigError, match=r"4 MPI processes, but mpi4py is not installed: "
+                                          r"pip install \"granular\[mpi\]\""):
+        run_sweep(path, tmp_path / "out")
+    assert not (tmp_path / "out" / "point_0000").exists()

@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import itertools
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -90,10 +91,20 @@ def _overrides(fixed, point) -> list[str]:
                           .replace("\n...", "") for key, value in point.items()]
 
 
+# the world size an MPI launcher (Open MPI, MPICH/Hydra, Slurm) gives each process it starts
+_LAUNCHER_SIZE = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_SIZE", "SLURM_NTASKS")
+
+
 def _communicator():
     try:
         from mpi4py import MPI
     except ImportError:
+        launched = max((int(os.environ[name]) for name in _LAUNCHER_SIZE
+                        if os.environ.get(name, "").isdigit()), default=1)
+        if launched > 1:    # each copy would run the whole grid into the same directories
+            raise ConfigError(f"started as {launched} MPI processes, but mpi4py is not "
+                              f"installed: pip install \"granular[mpi]\" (or run the sweep "
+                              f"without mpiexec)")
         return None
     comm = MPI.COMM_WORLD
     return comm if comm.Get_size() > 1 else None
