@@ -5,9 +5,11 @@ from .osqp_solver import OSQPSolver, kkt_residual
 from .dual_solver import DualSolver, DualSettings, contact_residuals
 from .conic_solver import ClarabelSolver, ClarabelSettings
 from .osqp_solver import OSQPSettings
+from .interior_point import InteriorPointSolver, InteriorPointSettings
 
 SOLVERS = {"osqp": (OSQPSolver, OSQPSettings), "dual": (DualSolver, DualSettings),
-           "clarabel": (ClarabelSolver, ClarabelSettings)}
+           "clarabel": (ClarabelSolver, ClarabelSettings),
+           "interior_point": (InteriorPointSolver, InteriorPointSettings)}
 
 
 def solver_by_name(name: str, tolerance: float | None = None,
@@ -22,4 +24,5 @@ def solver_by_name(name: str, tolerance: float | None = None,
 __all__ = ["ContactQP", "QPAssembler", "dense_reference", "OSQPSolver", "Solver", "SolveResult",
            "SolveStatus",
            "kkt_residual", "DualSolver", "DualSettings", "contact_residuals",
-           "ClarabelSolver", "ClarabelSettings", "OSQPSettings", "SOLVERS", "solver_by_name"]
+           "ClarabelSolver", "ClarabelSettings", "OSQPSettings", "InteriorPointSolver",
+           "InteriorPointSettings", "SOLVERS", "solver_by_name"]
