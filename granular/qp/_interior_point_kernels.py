@@ -34,7 +34,9 @@ from numba import njit
 from ._dual_kernels import natural_map_residual, times_minus, transpose_times_minus
 
 # termination codes of `interior_point` (the solver maps them onto SolveStatus)
-CONVERGED, MAX_ITERATIONS, INFEASIBLE, FAILED = 0, 1, 2, 3
+CONVERGED, MAX_ITERATIONS, INFEASIBLE, FAILED, STALLED = 0, 1, 2, 3, 4
+# STALLED: the residual did not fall below 0.9 x its best within this many iterations
+STALL_ITERATIONS = 10
 
 # rows of the `rows` work buffer of `interior_point` (each a vector over the QP's rows)
 (Z, S, GAMMA, G, RP, WBAR, LAM, DZ, DS, DZA, DSA, RHS, T1, T2, T3,
@@ -443,6 +445,7 @@ def interior_point(ptr, index, values, q, lower, d, cone_start, bbt, chol, block
     cones = cone_start.shape[0] - 1
     cg_total = 0
     residual = np.inf
+    best, best_iteration = np.inf, 0
     for it in range(max_iterations + 1):
         _slack(ptr, index, values, q, lower, d, rows, cols)
         residual = natural_map_residual(rows[GAMMA], g, omega, row_start, mu, exact, False, t1)
@@ -450,6 +453,10 @@ def interior_point(ptr, index, values, q, lower, d, cone_start, bbt, chol, block
             return it, FAILED, residual, cg_total
         if residual <= threshold:
             return it, CONVERGED, residual, cg_total
+        if residual < 0.9 * best:
+            best, best_iteration = residual, it
+        elif it - best_iteration >= STALL_ITERATIONS:
+            return it, STALLED, residual, cg_total
         if it == max_iterations:
             break
         for i in range(n):

@@ -12,8 +12,9 @@ Stopping rule: the same relative natural-map residual as DualSolver (contact_res
 at most `tolerance`. Every iterate's impulses lie inside the Coulomb cones.
 
 Failure policy: a solve that misses the tolerance within max_iterations goes on from where it
-stopped for retry_factor times as many; if it still misses, the result is MAX_ITERATIONS with
-the residual reached. A Farkas certificate (impulses in the cones that do no work on the
+stopped for retry_factor times as many; if it still misses, or its residual stops falling (no
+10% gain in 10 iterations: more would not help), the result is MAX_ITERATIONS with the
+residual reached. A Farkas certificate (impulses in the cones that do no work on the
 bodies but would on the bounds) ends the solve as INFEASIBLE; a breakdown (an iterate leaving
 the cones' interior, a non-finite number) as FAILED. It never prints.
 """
@@ -30,7 +31,8 @@ from .solver import SolveResult, SolveStatus, free_flight
 
 _STATUS = {kernels.CONVERGED: SolveStatus.SOLVED,
            kernels.MAX_ITERATIONS: SolveStatus.MAX_ITERATIONS,
-           kernels.INFEASIBLE: SolveStatus.INFEASIBLE, kernels.FAILED: SolveStatus.FAILED}
+           kernels.INFEASIBLE: SolveStatus.INFEASIBLE, kernels.FAILED: SolveStatus.FAILED,
+           kernels.STALLED: SolveStatus.MAX_ITERATIONS}
 
 
 @dataclass
@@ -40,7 +42,13 @@ class InteriorPointSettings:
     retry_factor: int = 4
     cg_factor: float = 0.1       # CG stops at cg_factor x the current residual (inexact Newton)
     cg_max_iterations: int = 2000
-    warm_start: bool = False     # start from the warm impulses shifted into the cones' interior
+    warm_start: bool = True      # start from the warm impulses shifted into the cones' interior
+    # distance of the start from the cones' boundary, in units of v_ref (the slack's; the
+    # impulses' over the mean diagonal of B B^T): a warm start stays close to its impulses, a
+    # cold one starts well centred (a start with a small gap but large infeasibility creeps
+    # along the boundary: on a 40-sphere stack 22 iterations at 1e-3, 10 at 1)
+    warm_margin: float = 1e-3
+    cold_margin: float = 1.0
 
 
 class _Workspace:
@@ -137,12 +145,13 @@ class InteriorPointSolver:
         v_ref = _reference_velocity(qp, work)
         threshold = s.tolerance * v_ref
         warm = bool(s.warm_start and warm_impulse.shape[0] == n_rows
-                    and np.all(np.isfinite(warm_impulse)))
+                    and np.all(np.isfinite(warm_impulse)) and np.any(warm_impulse != 0.0))
+        margin = s.warm_margin if warm else s.cold_margin
         if warm:
             np.divide(warm_impulse, d, out=rows[kernels.Z])
         cg_total = kernels.initial_point(qp.col_ptr, qp.row_index, qp.values, qp.q, qp.lower,
                                          d, cone_start, bbt, chol, row_start, block_offset,
-                                         cone_of_row, eta, theta, warm, 1e-3 * v_ref,
+                                         cone_of_row, eta, theta, warm, margin * v_ref,
                                          0.1 * threshold, s.cg_max_iterations, rows, cols)
         iterations = 0
         for budget in (s.max_iterations, s.max_iterations * s.retry_factor):
@@ -162,8 +171,9 @@ class InteriorPointSolver:
                                                      and np.all(np.isfinite(impulse))):
             status = SolveStatus.FAILED
         relative = residual / v_ref
+        how = "stalled" if code == kernels.STALLED else "stopped"
         detail = {SolveStatus.SOLVED: "",
-                  SolveStatus.MAX_ITERATIONS: f"relative residual {relative:.2e} > "
+                  SolveStatus.MAX_ITERATIONS: f"{how} at relative residual {relative:.2e} > "
                                               f"{s.tolerance:.0e} after {iterations} "
                                               f"iterations",
                   SolveStatus.INFEASIBLE: "Farkas certificate: impulses in the cones that "
