@@ -187,7 +187,8 @@ def _check_consistency(config: dict) -> None:
                           f"{0.5 / run['step_size']:g} Hz")
     if run["cone"] == "exact" and run["solver"]["name"] == "osqp":
         raise ConfigError("run.cone: 'exact' (eq. 18) is a second-order cone; OSQP solves the "
-                          "polyhedral one only: set run.solver.name to dual or clarabel")
+                          "polyhedral one only: set run.solver.name to dual, clarabel or "
+                          "interior_point")
     if run["duration"] < run["step_size"]:
         raise ConfigError(f"run.duration: got {run['duration']}; must be at least one step "
                           f"(run.step_size = {run['step_size']})")

@@ -124,8 +124,10 @@ SETTLE = Section("settle", "A first phase with the drive off, for poured or loos
 SOLVER = Section("solver", "The QP solver of eq. (16).", [
     Field("name", "choice", "osqp: OSQP on the polyhedral QP (eq. 16); dual: matrix-free "
           "accelerated projected gradient on its dual (eq. 16 or 18, large scenes); clarabel: "
-          "interior point (eq. 16 or 18, the accuracy reference)", "osqp",
-          choices=("osqp", "dual", "clarabel")),
+          "interior point (eq. 16 or 18, the accuracy reference); interior_point: matrix-free "
+          "interior point with a CG inner solve (eq. 16 or 18; iterations independent of "
+          "stack height)", "osqp",
+          choices=("osqp", "dual", "clarabel", "interior_point")),
     Field("tolerance", "float", "absolute and relative tolerance", 1e-6, minimum=0,
           exclusive_minimum=True),
     Field("max_iterations", "int", "iteration limit (an unsolved step is retried with 10x)",
@@ -152,8 +154,8 @@ RUN = Section("run", "Time stepping.", [
     Field("cone_facets", "int", "facets m of the polyhedral cone in 3D (2D is exact with 2)",
           8, minimum=3),
     Field("cone", "choice", "friction cone: polyhedral (eq. 16, cone_facets rows) or exact "
-          "(the circular cone of eq. 18; needs solver dual or clarabel)", "polyhedral",
-          choices=("polyhedral", "exact")),
+          "(the circular cone of eq. 18; needs solver dual, clarabel or interior_point)",
+          "polyhedral", choices=("polyhedral", "exact")),
     Field("on_unsolved", "choice", "a step the solver does not solve: warn and go on, or stop",
           "warn", choices=("warn", "raise")),
     Field("seed", "int", "seed of the random generators", 0, minimum=0),

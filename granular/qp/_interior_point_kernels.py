@@ -66,7 +66,7 @@ def csc_to_csr(col_ptr, row_index, values, n_rows, row_ptr, col_index, row_value
             fill[i] += 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _row_dot(row_ptr, col_index, row_values, i, j):
     """(A A^T)_ij: a merge of two sorted sparse rows."""
     p, p_end = row_ptr[i], row_ptr[i + 1]
@@ -136,7 +136,7 @@ def factor_preconditioner(bbt, block_start, block_offset, cone_start, cone_of_ro
                 chol[base + i * k + j] = t / piv
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _h_entry(wbar, eta, c0, i, j):
     """(W^2)_ij of a cone: eta^2 (2 w w' - J)."""
     v = 2.0 * wbar[c0 + i] * wbar[c0 + j]
@@ -164,7 +164,7 @@ def apply_preconditioner(chol, block_start, block_offset, r, out):
 
 
 # ---- the cone algebra (per cone: size 1 orthant, sizes 2, 3 second-order) -------------------
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _jdet(u, c0, n):
     """u'Ju = u_0^2 - |u_1|^2, as (u_0 - |u_1|)(u_0 + |u_1|) for accuracy near the boundary."""
     t = 0.0
@@ -362,6 +362,25 @@ def _solve_newton(ptr, index, values, d, wbar, eta, cone_start, chol, block_star
 
 
 @njit(cache=True)
+def _direction(ptr, index, values, d, wbar, eta, cone_start, chol, block_start, block_offset,
+               rows, cols, base, dz, ds, cg_tolerance, cg_max_iterations):
+    """The Newton direction for base = W (lam \\ r_c): (B B^T + W^2) dz = base - r_p by CG
+    from the guess in dz, then ds = base - W^2 dz. Leaves W dz in rows[T1]; returns the CG
+    iterations."""
+    rhs, rp, t1, t2 = rows[RHS], rows[RP], rows[T1], rows[T2]
+    for i in range(rhs.shape[0]):
+        rhs[i] = base[i] - rp[i]
+    done, _ = _solve_newton(ptr, index, values, d, wbar, eta, cone_start, chol, block_start,
+                            block_offset, rows, cols, rhs, dz, cg_tolerance,
+                            cg_max_iterations)
+    apply_w(wbar, eta, cone_start, dz, t1, False, False)
+    apply_w(wbar, eta, cone_start, t1, t2, False, False)
+    for i in range(rhs.shape[0]):
+        ds[i] = base[i] - t2[i]
+    return done
+
+
+@njit(cache=True)
 def _slack(ptr, index, values, q, lower, d, rows, cols):
     """gamma = D z, x = A^T gamma - q, g = A x - l (the constraint slack of eq. 16/18)."""
     z, gamma, g, x = rows[Z], rows[GAMMA], rows[G], cols[X]
@@ -439,7 +458,7 @@ def interior_point(ptr, index, values, q, lower, d, cone_start, bbt, chol, block
     the current residual, and never below a tenth of the threshold (inexact Newton).
     Returns (iterations, code, residual, CG iterations)."""
     z, s, g, rp, wbar, lam = rows[Z], rows[S], rows[G], rows[RP], rows[WBAR], rows[LAM]
-    dz, ds, dza, dsa, rhs = rows[DZ], rows[DS], rows[DZA], rows[DSA], rows[RHS]
+    dz, ds, dza, dsa = rows[DZ], rows[DS], rows[DZA], rows[DSA]
     t1, t2, t3 = rows[T1], rows[T2], rows[T3]
     n = z.shape[0]
     cones = cone_start.shape[0] - 1
@@ -479,16 +498,11 @@ def interior_point(ptr, index, values, q, lower, d, cone_start, bbt, chol, block
         cg_tolerance = max(cg_factor * residual, 0.1 * threshold)
         # predictor (affine scaling): r_c = -lam o lam, so W (lam \ r_c) = -W lam = -s
         for i in range(n):
-            rhs[i] = -s[i] - rp[i]
+            t3[i] = -s[i]
         dza[:] = 0.0
-        done, _ = _solve_newton(ptr, index, values, d, wbar, eta, cone_start, chol,
-                                block_start, block_offset, rows, cols, rhs, dza, cg_tolerance,
-                                cg_max_iterations)
-        cg_total += done
-        apply_w(wbar, eta, cone_start, dza, t1, False, False)
-        apply_w(wbar, eta, cone_start, t1, t2, False, False)
-        for i in range(n):
-            dsa[i] = -s[i] - t2[i]
+        cg_total += _direction(ptr, index, values, d, wbar, eta, cone_start, chol,
+                               block_start, block_offset, rows, cols, t3, dza, dsa,
+                               cg_tolerance, cg_max_iterations)
         alpha = min(1.0, max_step(s, dsa, cone_start), max_step(z, dza, cone_start))
         gap_affine = 0.0
         for i in range(n):
@@ -504,17 +518,10 @@ def interior_point(ptr, index, values, q, lower, d, cone_start, bbt, chol, block
             t1[cone_start[cone]] += sigma * gap
         jordan_divide(lam, t1, cone_start, t2)
         apply_w(wbar, eta, cone_start, t2, t3, False, False)        # t3 = W (lam \ r_c)
-        for i in range(n):
-            rhs[i] = t3[i] - rp[i]
         dz[:] = dza
-        done, _ = _solve_newton(ptr, index, values, d, wbar, eta, cone_start, chol,
-                                block_start, block_offset, rows, cols, rhs, dz, cg_tolerance,
-                                cg_max_iterations)
-        cg_total += done
-        apply_w(wbar, eta, cone_start, dz, t1, False, False)
-        apply_w(wbar, eta, cone_start, t1, t2, False, False)
-        for i in range(n):
-            ds[i] = t3[i] - t2[i]
+        cg_total += _direction(ptr, index, values, d, wbar, eta, cone_start, chol,
+                               block_start, block_offset, rows, cols, t3, dz, ds,
+                               cg_tolerance, cg_max_iterations)
         alpha = min(1.0, 0.99 * min(max_step(s, ds, cone_start), max_step(z, dz, cone_start)))
         for i in range(n):
             s[i] += alpha * ds[i]
