@@ -163,6 +163,16 @@ def apply_preconditioner(chol, block_start, block_offset, r, out):
             out[r0 + i] = t / chol[base + i * k + i]
 
 
+@njit(cache=True)
+def _dot(u, v):
+    """u.v as a plain loop: numba's np.dot calls a threaded BLAS whose start-up dominates
+    vectors of this size (100x slower inside CG on a loaded machine)."""
+    s = 0.0
+    for i in range(u.shape[0]):
+        s += u[i] * v[i]
+    return s
+
+
 # ---- the cone algebra (per cone: size 1 orthant, sizes 2, 3 second-order) -------------------
 @njit(cache=True)
 def _jdet(u, c0, n):
@@ -327,11 +337,11 @@ def pcg(ptr, index, values, d, wbar, eta, cone_start, chol, block_start, block_o
         return 0, worst
     apply_preconditioner(chol, block_start, block_offset, r, y)
     p[:] = y
-    ry = np.dot(r, y)
+    ry = _dot(r, y)
     for it in range(max_iterations):
         apply_newton(ptr, index, values, d, wbar, eta, cone_start, p, ap, work_rows2,
                      work_vars, zero_rows, zero_vars)
-        pap = np.dot(p, ap)
+        pap = _dot(p, ap)
         if not pap > 0.0:
             return it + 1, worst
         step = ry / pap
@@ -344,7 +354,7 @@ def pcg(ptr, index, values, d, wbar, eta, cone_start, chol, block_start, block_o
         if worst <= tolerance:
             return it + 1, worst
         apply_preconditioner(chol, block_start, block_offset, r, y)
-        ry_new = np.dot(r, y)
+        ry_new = _dot(r, y)
         beta = ry_new / ry
         ry = ry_new
         for i in range(n):
@@ -396,7 +406,7 @@ def _balance(s, z, cone_start, s_floor, z_floor):
     the orthant, with e = (1, 0, ..) per cone)."""
     shift_into_cone(s, cone_start, s_floor)
     shift_into_cone(z, cone_start, z_floor)
-    sz = np.dot(s, z)
+    sz = _dot(s, z)
     s_sum, z_sum = 0.0, 0.0
     for cone in range(cone_start.shape[0] - 1):
         s_sum += s[cone_start[cone]]
@@ -490,7 +500,7 @@ def interior_point(ptr, index, values, q, lower, d, cone_start, bbt, chol, block
             xq += (x[j] + q[j]) ** 2
         if bz > 0.0 and np.sqrt(xq * bb) < 1e-9 * bz * matrix_norm:
             return it, INFEASIBLE, residual, cg_total
-        gap = np.dot(s, z) / cones
+        gap = _dot(s, z) / cones
         if not nt_scaling(s, z, cone_start, wbar, eta, lam):
             return it, FAILED, residual, cg_total
         factor_preconditioner(bbt, block_start, block_offset, cone_start, cone_of_row, wbar,
