@@ -5,10 +5,12 @@ from .osqp_solver import OSQPSolver, kkt_residual
 from .dual_solver import DualSolver, DualSettings, contact_residuals
 from .conic_solver import ClarabelSolver, ClarabelSettings
 from .osqp_solver import OSQPSettings
+from .gauss_seidel import GaussSeidelSolver, GaussSeidelSettings
 from .interior_point import InteriorPointSolver, InteriorPointSettings
 
 SOLVERS = {"osqp": (OSQPSolver, OSQPSettings), "dual": (DualSolver, DualSettings),
            "clarabel": (ClarabelSolver, ClarabelSettings),
+           "gauss_seidel": (GaussSeidelSolver, GaussSeidelSettings),
            "interior_point": (InteriorPointSolver, InteriorPointSettings)}
 
 
@@ -24,5 +26,6 @@ def solver_by_name(name: str, tolerance: float | None = None,
 __all__ = ["ContactQP", "QPAssembler", "dense_reference", "OSQPSolver", "Solver", "SolveResult",
            "SolveStatus",
            "kkt_residual", "DualSolver", "DualSettings", "contact_residuals",
-           "ClarabelSolver", "ClarabelSettings", "OSQPSettings", "InteriorPointSolver",
-           "InteriorPointSettings", "SOLVERS", "solver_by_name"]
+           "ClarabelSolver", "ClarabelSettings", "OSQPSettings", "GaussSeidelSolver",
+           "GaussSeidelSettings", "InteriorPointSolver", "InteriorPointSettings", "SOLVERS",
+           "solver_by_name"]
