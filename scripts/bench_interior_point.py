@@ -26,7 +26,8 @@ from solver_helpers import Capture  # noqa: E402
 
 from granular import Scene, Simulation  # noqa: E402
 from granular.bench_solvers import brazil_nut_3d  # noqa: E402
-from granular.qp import ClarabelSolver, DualSolver, InteriorPointSolver  # noqa: E402
+from granular.qp import (ClarabelSolver, DualSolver, GaussSeidelSolver,  # noqa: E402
+                         InteriorPointSolver)
 
 H = 1.0 / 300.0
 
@@ -60,6 +61,7 @@ def stack(count, r=0.05):
 def solvers(tolerance):
     yield "interior_point", InteriorPointSolver(tolerance=tolerance)
     yield "dual (APGD)", DualSolver(tolerance=tolerance, max_iterations=20000)
+    yield "gauss_seidel", GaussSeidelSolver(tolerance=tolerance)
     yield "clarabel", ClarabelSolver(tolerance=max(tolerance, 1e-8))
 
 
@@ -74,7 +76,9 @@ def main():
     parser.add_argument("--steps", type=int, default=3)
     parser.add_argument("--settle-steps", type=int, default=90)
     parser.add_argument("--cache", default="/tmp/granular_bed_steps.pkl")
-    parser.add_argument("--tolerances", default="1e-2,1e-4,1e-6")
+    parser.add_argument("--tolerances", default="1e-2,1e-4")
+    parser.add_argument("--use-steps", type=int, default=None, help="solve only the first N")
+    parser.add_argument("--beds", default="resting,shaken")
     args = parser.parse_args()
     cache = Path(args.cache)
     if cache.exists():
@@ -90,7 +94,8 @@ def main():
         solver.solve(qp, wx, wi)
     print(f"{'problem':<16}{'tol':>7} {'solver':<16}{'iter':>6}{'cg':>7}{'ms':>9}"
           f"{'residual':>10}  status")
-    for name, steps in beds.items():
+    for name in args.beds.split(","):
+        steps = beds[name][: args.use_steps]
         contacts = np.mean([qp.row_start.shape[0] - 1 for qp, _, _ in steps])
         label = f"{name} ({contacts:.0f}c)"
         for tolerance in tolerances:

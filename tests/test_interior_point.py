@@ -80,9 +80,13 @@ def test_iterations_barely_grow_with_stack_height_while_apgd_grows_with_it():
         reference = DualSolver(tolerance=1e-6, max_iterations=100_000).solve(qp, warm_x, zeros)
         assert reference.solved
         apgd[count] = reference.iterations
+        # the last step's impulses (Clarabel's, at rest) are this step's answer: no iteration
         again = InteriorPointSolver(tolerance=1e-6).solve(qp, warm_x, warm_impulse)
-        assert again.status is SolveStatus.SOLVED
-        warm[count] = again.iterations
+        assert again.status is SolveStatus.SOLVED and again.iterations == 0
+        # 10% off: a few Newton steps from there
+        near = InteriorPointSolver(tolerance=1e-6).solve(qp, warm_x, 1.1 * warm_impulse)
+        assert near.status is SolveStatus.SOLVED
+        warm[count] = near.iterations
     assert cold[40] < 2 * cold[10], cold
     assert apgd[40] > 3 * apgd[10], apgd
     assert max(warm.values()) <= 6, warm

@@ -147,22 +147,30 @@ class InteriorPointSolver:
         warm = bool(s.warm_start and warm_impulse.shape[0] == n_rows
                     and np.all(np.isfinite(warm_impulse)) and np.any(warm_impulse != 0.0))
         margin = s.warm_margin if warm else s.cold_margin
-        if warm:
-            np.divide(warm_impulse, d, out=rows[kernels.Z])
-        cg_total = kernels.initial_point(qp.col_ptr, qp.row_index, qp.values, qp.q, qp.lower,
-                                         d, cone_start, bbt, chol, row_start, block_offset,
-                                         cone_of_row, eta, theta, warm, margin * v_ref,
-                                         0.1 * threshold, s.cg_max_iterations, rows, cols)
-        iterations = 0
-        for budget in (s.max_iterations, s.max_iterations * s.retry_factor):
-            done, code, residual, cg = kernels.interior_point(
+
+        def iterate(budget):
+            return kernels.interior_point(
                 qp.col_ptr, qp.row_index, qp.values, qp.q, qp.lower, d, cone_start, bbt, chol,
                 row_start, block_offset, cone_of_row, eta, row_start, mu, exact, omega,
                 threshold, matrix_norm, budget, s.cg_factor, s.cg_max_iterations, rows, cols)
-            iterations += done
-            cg_total += cg
-            if code != kernels.MAX_ITERATIONS:
-                break
+
+        iterations, cg_total, code = 0, 0, kernels.MAX_ITERATIONS
+        if warm:
+            np.divide(warm_impulse, d, out=rows[kernels.Z])
+            # zero iterations: the warm impulses may already be the answer (a resting pile)
+            _, code, residual, _ = iterate(0)
+        if code != kernels.CONVERGED:
+            cg_total = kernels.initial_point(qp.col_ptr, qp.row_index, qp.values, qp.q,
+                                             qp.lower, d, cone_start, bbt, chol, row_start,
+                                             block_offset, cone_of_row, eta, theta, warm,
+                                             margin * v_ref, 0.1 * threshold,
+                                             s.cg_max_iterations, rows, cols)
+            for budget in (s.max_iterations, s.max_iterations * s.retry_factor):
+                done, code, residual, cg = iterate(budget)
+                iterations += done
+                cg_total += cg
+                if code != kernels.MAX_ITERATIONS:
+                    break
         self.last_cg_iterations = int(cg_total)
         status = _STATUS[code]
         x = cols[kernels.X].copy()
