@@ -46,22 +46,23 @@ class _NoSolve:
 def _warm_up(dim, solver_name, cone="polyhedral"):
     """Compile every kernel on a tiny scene so no timing includes numba compilation."""
     model, state = settled_pile(dim, 8 if dim == 2 else 27).build()
-    sim = Simulation(model, state, step_size=1e-3, solver=_make_solver(solver_name),
+    sim = Simulation(model, state, step_size=1e-3,
+                     solver=_make_solver(solver_name, dim=dim, cone=cone),
                      cone=cone)
     sim.run(2)
 
 
-STEP_SOLVERS = (*SOLVERS, "none")
+STEP_SOLVERS = ("auto", *SOLVERS, "none")
 
 
-def _make_solver(name, tolerance=None, max_iterations=None):
-    """A stepper solver by name (or the no-solve stand-in); tolerance or max_iterations None
-    keeps each solver's default."""
+def _make_solver(name, tolerance=None, max_iterations=None, dim=3, cone="exact"):
+    """A stepper solver by name (or the no-solve stand-in; auto: the one qp/auto.py picks
+    for dim and cone); tolerance or max_iterations None keeps each solver's default."""
     if name == "none":
         return _NoSolve()
-    if name not in SOLVERS:
+    if name not in STEP_SOLVERS:
         raise ValueError(f"--solver must be one of: {', '.join(STEP_SOLVERS)} (got {name!r})")
-    return solver_by_name(name, tolerance, max_iterations)
+    return solver_by_name(name, tolerance, max_iterations, dim=dim, cone=cone)
 
 
 def step_benchmark(dim: int = 3, n: int = 1000, steps: int = 5, settle_steps: int = 3,
@@ -73,7 +74,7 @@ def step_benchmark(dim: int = 3, n: int = 1000, steps: int = 5, settle_steps: in
     _warm_up(dim, solver, cone if solver != "none" else "polyhedral")
     model, state = settled_pile(dim, n, friction=friction).build()
     sim = Simulation(model, state, step_size=step_size, cone_facets=cone_facets,
-                     solver=_make_solver(solver, tolerance), cone=cone)
+                     solver=_make_solver(solver, tolerance, dim=dim, cone=cone), cone=cone)
     start = time.perf_counter()
     sim.run(settle_steps)
     settle_seconds = time.perf_counter() - start
@@ -161,9 +162,11 @@ def effects_benchmark(dim: int = 3, n: int = 1000, steps: int = 5, solver: str =
     for effect in (None, *effects):
         # compile the effect's kernels on a tiny pile first
         small, small_state = effect_pile(dim, 8 if dim == 2 else 27, effect).build()
-        Simulation(small, small_state, step_size=step_size, solver=_make_solver(solver)).run(2)
+        Simulation(small, small_state, step_size=step_size,
+                   solver=_make_solver(solver, dim=dim, cone="polyhedral")).run(2)
         model, state = effect_pile(dim, n, effect).build()
-        sim = Simulation(model, state, step_size=step_size, solver=_make_solver(solver))
+        sim = Simulation(model, state, step_size=step_size,
+                         solver=_make_solver(solver, dim=dim, cone="polyhedral"))
         sim.run(3)
         sim.history.clear()
         start = time.perf_counter()

@@ -119,7 +119,7 @@ def simulate(scene, h, duration, solver_name, cone, facets, tolerance, sample_ev
     """Runs one configuration; returns a dict of per-sample arrays and costs."""
     from .bench import _make_solver
     model, state = scene.build()
-    solver = _make_solver(solver_name, tolerance)
+    solver = _make_solver(solver_name, tolerance, dim=model.dim, cone=cone)
     sim = Simulation(model, state, step_size=h, cone_facets=facets, solver=solver, cone=cone)
     intruder = int(np.argmax(model.radius))
     small = np.flatnonzero(np.arange(model.body_count) != intruder)
@@ -298,7 +298,7 @@ def bed_run(n, settle, shakes, solver, cone="exact", tolerance=None, max_iterati
     from .scene.presets import shaken_bed
     model, state = shaken_bed(n, settle=settle).build()
     sim = Simulation(model, state, step_size=SHAKEN_BED_STEP, cone=cone,
-                     solver=_make_solver(solver, tolerance, max_iterations))
+                     solver=_make_solver(solver, tolerance, max_iterations, cone=cone))
     settle_steps = int(round(settle / SHAKEN_BED_STEP))
     total = settle_steps + int(round(shakes / (15.0 * SHAKEN_BED_STEP)))
     intruder = int(np.argmax(model.radius))

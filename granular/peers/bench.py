@@ -44,8 +44,9 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default=None, help="keep the runs here (default: a temp dir)")
     parser.add_argument("--timeout", type=float, default=3600.0)
     parser.add_argument("--solvers", default=None,
-                        help="comma-separated run.solver.name values: granular runs once with "
-                        "each, side by side (default: the config's solver)")
+                        help="comma-separated name[:tolerance] (run.solver.name and "
+                        ".tolerance; tolerance null: the solver's own): granular runs once "
+                        "with each, side by side (default: the config's solver)")
     args = parser.parse_args(argv)
     count = args.count if args.count is not None else (None if args.full else 200)
     duration = args.duration if args.duration is not None else (None if args.full else 0.3)
@@ -60,11 +61,11 @@ def main(argv=None) -> int:
           flush=True)
     rows = []
     for solver in (args.solvers.split(",") if args.solvers else [None]):
-        tag = "" if solver is None else f"-{solver}"
-        granular = cmp.run_granular(
-            config if solver is None else load_config(args.config,
-                                                      base + [f"run.solver.name={solver}"]),
-            out / f"granular{tag}")
+        tag = "" if solver is None else f"-{solver.replace(':', '-')}"
+        chosen = [] if solver is None else [f"run.solver.name={solver.split(':')[0]}"] + [
+            f"run.solver.tolerance={t}" for t in solver.split(":")[1:2]]
+        granular = cmp.run_granular(load_config(args.config, base + chosen) if chosen
+                                    else config, out / f"granular{tag}")
         label = "granular (any E)" if solver is None else f"granular {solver} (any E)"
         rows.append((label, granular.time_step, granular.steps, granular.wall_time))
         print(f"  {label}: {granular.wall_time:.2f} s", flush=True)
