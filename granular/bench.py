@@ -219,7 +219,7 @@ def _run_step(args):
                                     args.solver, args.cone_facets, cone=args.cone,
                                     tolerance=args.tolerance), args.json)
         return
-    bandwidth = memory_bandwidth()
+    bandwidth = None  # measured once, after the first result's peak RSS
     for solver in args.solver.split(","):
         for phase in (BED_PHASES if args.scene == "both" else (args.scene,)):
             result = bed_step_benchmark(args.n, phase, solver, args.tolerance,
@@ -227,6 +227,7 @@ def _run_step(args):
                                         args.capture_tolerance, args.cache_dir, bandwidth,
                                         log=None if args.json else print,
                                         tile_from=args.tile_from)
+            bandwidth = result["bandwidth_gb_s"] * 1e9
             print_result(result, args.json)
             if not args.json:
                 print()
@@ -540,7 +541,7 @@ def _read_capture(path: Path) -> dict[str, BedCapture]:
 CONTACT_UPDATE_BYTES = 72 + 16 + 16 + 32 + 48 + 192
 
 
-def memory_bandwidth(megabytes: int = 256, repeats: int = 5) -> float:
+def memory_bandwidth(megabytes: int = 64, repeats: int = 5) -> float:
     """Bytes per second one core moves copying a large array (numpy copy: each byte read
     once and written once, counted twice), best of `repeats`."""
     source = np.ones(megabytes * 2**20 // 8)
@@ -574,7 +575,8 @@ def bed_step_benchmark(n: int = 1000, phase: str = "shaken", solver: str = "dual
         shaken_bed_simulation(250, _make_solver(solver, tolerance, max_iterations)).run(2)
         sim.run(steps)
     hist = sim.history
-    bandwidth = memory_bandwidth() if bandwidth is None else bandwidth
+    peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    bandwidth = memory_bandwidth() if bandwidth is None else bandwidth  # after the peak RSS
 
     def median_ms(field):
         return 1e3 * float(np.median([getattr(s, field) for s in hist]))
@@ -596,13 +598,13 @@ def bed_step_benchmark(n: int = 1000, phase: str = "shaken", solver: str = "dual
         residual=float(np.median([s.residual for s in hist])),
         unsolved_steps=int(sum(not s.solved for s in hist)),
         max_iteration_steps=int(sum(s.status.startswith("max iterations") for s in hist)),
-        ns_per_contact_iteration=1e9 * float(np.median(per_update)),
+        ns_per_contact_iteration=1e9 * float(np.median(per_update)) if max(iterations) else None,
         bandwidth_gb_s=bandwidth / 1e9,
         floor_ns_per_contact_update=1e9 * CONTACT_UPDATE_BYTES / bandwidth,
         buffer_bytes_per_body=buffers / sim.model.body_count,
         buffer_bytes_per_contact=buffers / max(contacts, 1),
-        peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        peak_rss_mb=peak_rss_mb,
     )
-    result["floor_ratio"] = result["ns_per_contact_iteration"] \
-        / result["floor_ns_per_contact_update"]
+    result["floor_ratio"] = None if result["ns_per_contact_iteration"] is None else \
+        result["ns_per_contact_iteration"] / result["floor_ns_per_contact_update"]
     return result
