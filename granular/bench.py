@@ -345,7 +345,8 @@ SHAKEN_BED_SETTLE = 0.3            # [s] at rest before the drive starts
 SHAKEN_BED_SHAKE = 0.25            # [s] of driving before the "shaken" capture (3.75 shakes:
                                    # the box at its lowest, pushing the bed up hardest)
 BED_PHASES = ("resting", "shaken")
-SHAKEN_BED_VERSION = 1              # in the cache file name: bump when the scene changes
+SHAKEN_BED_VERSION = 2              # in the cache file name: bump when the scene or the
+                                   # warm start changes (2: the 3D tangent basis of 8e824e0)
 
 
 def shaken_bed_simulation(n: int = 1000, solver="dual", tolerance: float | None = None,
