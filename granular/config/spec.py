@@ -127,16 +127,20 @@ SOLVER = Section("solver", "The QP solver of eq. (16) (docs/solvers.md). Each so
           "otherwise dual; qp/auto.py); gauss_seidel: projected Gauss-Seidel with exact "
           "local solves (eq. 16 or 18); dual: matrix-free accelerated projected gradient on "
           "the dual (eq. 16 or 18); osqp: OSQP on the polyhedral QP (eq. 16); clarabel: "
-          "interior point (eq. 16 or 18, the accuracy reference)", "auto",
-          choices=("auto", "gauss_seidel", "dual", "osqp", "clarabel")),
+          "interior point (eq. 16 or 18, the accuracy reference); interior_point: matrix-free "
+          "interior point with a CG inner solve (eq. 16 or 18; Newton iterations independent "
+          "of stack height)", "auto",
+          choices=("auto", "gauss_seidel", "dual", "osqp", "clarabel", "interior_point")),
     Field("tolerance", "float|null", "null: the solver's default. gauss_seidel: largest "
           "contact-velocity change of the last sweep over the step's load speed (1e-2); dual: "
           "relative natural-map residual (1e-6); osqp: eps_abs = eps_rel (1e-6); clarabel: "
-          "gap and feasibility (1e-8)", None, minimum=0, exclusive_minimum=True),
+          "gap and feasibility (1e-8); interior_point: relative natural-map residual (1e-6)",
+          None, minimum=0, exclusive_minimum=True),
     Field("max_iterations", "int|null", "null: the solver's default. A step short of the "
           "tolerance is retried once, longer: gauss_seidel 300 sweeps, then 2 x 300 more; "
           "dual 5000, then 5 x 5000 from its best iterate; osqp 20000, then 10 x 20000; "
-          "clarabel 200, then 5 x 200", None, minimum=1),
+          "clarabel 200, then 5 x 200; interior_point 50, then 4 x 50 (or until no 10% gain in "
+          "10)", None, minimum=1),
     Field("fallback", "choice", "solver for a step still unsolved after the retry (its "
           "status in log.jsonl then reads `fallback clarabel: ...`); none: no fallback",
           "clarabel", choices=("clarabel", "none")),
