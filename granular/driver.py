@@ -42,6 +42,7 @@ def make_simulation(config: dict, model, state) -> Simulation:
                       on_unsolved=run["on_unsolved"],
                       max_recovery_speed=run["max_recovery_speed"],
                       adaptive_epsilon=run["adaptive_epsilon"],
+                      friction_model=run["friction_model"],
                       domain=None if domain["lower"] is None else (domain["lower"],
                                                                    domain["upper"]),
                       fallback_solver=None if solver_config["fallback"] == "none" else "auto")

@@ -503,7 +503,7 @@ def test_a_scene_without_the_new_effects_builds_the_plain_qp(monkeypatch):
 
 
 @pytest.mark.parametrize("effect,kernels,same_rows", [
-    ("restitution", {"pair_values", "restitution_bounds"}, True),
+    ("restitution", {"pair_values", "impact_bounds"}, True),
     ("cohesion", {"pair_values", "cohesion_forces"}, True),
     ("drag", set(), True),
     ("drum", {"cylinder_contacts"}, True),

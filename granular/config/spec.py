@@ -154,6 +154,11 @@ RUN = Section("run", "Time stepping.", [
     Field("cone", "choice", "friction cone: polyhedral (eq. 16, cone_facets rows) or exact "
           "(the circular cone of eq. 18; needs solver dual or clarabel)", "polyhedral",
           choices=("polyhedral", "exact")),
+    Field("friction_model", "choice", "friction law: ccp (the cone complementarity problem of "
+          "the paper as it is, which lifts a sliding contact by h mu |v_t|) or coulomb "
+          "(Coulomb's law by a fixed point over it, effects/coulomb.py; a step where it does not "
+          "converge keeps the ccp solution and says so in its status)", "ccp",
+          choices=("ccp", "coulomb")),
     Field("on_unsolved", "choice", "a step the solver does not solve: warn and go on, or stop",
           "warn", choices=("warn", "raise")),
     Field("seed", "int", "seed of the random generators", 0, minimum=0),

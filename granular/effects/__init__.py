@@ -12,7 +12,10 @@ Hooks the stepper calls, each only on the effects that have it (issue 7):
   add_contact_forces(contacts, force)   forces of this step's contacts (cohesion);
   assembler(model, cone_facets, cone, max_recovery_speed)
       a QPAssembler with more rows per contact (rolling resistance);
-  adjust_bounds(qp, contacts, v_free, wall_velocity, h)   bounds after assembly (restitution).
+  adjust_bounds(qp, contacts, v_free, wall_velocity, h)   bounds after assembly (restitution);
+  after_solve(qp, result, solve) -> result
+      may solve again with `solve` (the step's solver) and returns the step's result
+      (restitution: the expansion and correction stages).
 """
 import numpy as np
 
@@ -28,7 +31,7 @@ from .drum import RotatingDrums
 
 def effects_for(model, cone_facets: int, state=None, step_size: float | None = None,
                 cone: str = "polyhedral", max_recovery_speed: float | None = None,
-                rolling_facets: int = 4) -> dict:
+                rolling_facets: int = 4, friction_model: str = "ccp") -> dict:
     """The effects the model calls for, by name (in the order the stepper runs them)."""
     effects = {}
     if Gravity.wanted(model):
@@ -49,7 +52,8 @@ def effects_for(model, cone_facets: int, state=None, step_size: float | None = N
         effects["rolling"] = RollingResistance(model, rolling_facets)
     if Restitution.wanted(model):
         effects["restitution"] = Restitution(
-            model, cone, np.inf if max_recovery_speed is None else max_recovery_speed)
+            model, cone, np.inf if max_recovery_speed is None else max_recovery_speed,
+            friction_model)
     return effects
 
 

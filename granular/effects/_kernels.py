@@ -21,41 +21,310 @@ def pair_values(body_a, body_b, wall, material, wall_material, table, out):
 
 
 @njit(cache=True)
-def restitution_bounds(body_a, body_b, wall, gap, normal, e, v_free, wall_velocity, h,
-                       threshold, max_recovery, row_start, exact, lower):
-    """Newton restitution in the bounds of eq. (16) / eq. (18).
+def impact_bounds(body_a, body_b, wall, gap, normal, mu, e, radius, v_free, wall_velocity,
+                  h, threshold, max_recovery, friction_window, row_start, exact, lower,
+                  approach_out, impacting, raised):
+    """The compression stage of a Poisson impact: the contacts that impact this step, and
+    their bounds raised so the stage stops their approach (v_n >= 0) wherever they are
+    within the step.
 
-    Approach speed a = -n . (v_a - v_b) of the free velocities (v_b = the wall's velocity for a
-    wall contact; the rotational parts of the contact velocities have no normal component for
-    disks and spheres). A contact with e > 0 that approaches faster than `threshold` and
-    closes its gap within the step (a h >= Phi) must leave at least at e a: the normal part of
-    its bound becomes max(min(-Phi/h, max_recovery), e a), i.e. every row of the contact is
-    raised by the same delta = max(0, e a - min(-Phi/h, max_recovery)). Polyhedral rows
-    u_k = n + mu d_k (eq. 16) all get delta, so n.v_rel + mu d_k.v_rel >= e a (+ u_k . v_wall):
-    a contact that slides during the impact leaves at e a + mu |v_t| (the relaxation of
-    sec. 5.1 in velocity form). Exact cone (eq. 18): only the normal row [n] gets delta.
-    Returns the number of contacts that bounce this step. v_free is (N, ndof)."""
+    Relative velocity of the contact points from the free velocities, v_rel = v_a + w_a x
+    (-R_a n) - (v_b + w_b x R_b n) (v_b = the wall's velocity for a wall contact), approach
+    a = -n . v_rel, slip s = v_rel - (n . v_rel) n. A contact with e > 0 impacts when a >
+    `threshold` and its rows can act within the step: Phi <= h (a + w mu |s|), w =
+    friction_window. Under the relaxed cone (w = 1) that is when a friction row n + mu d_k
+    first binds (eq. 16: u_k . v >= -Phi/h with u_k . v down to -a - mu |s|), so the step that
+    first slows the contact by friction is the step its impact is recognised; under the
+    Coulomb fixed point friction acts only with the normal row (w = 0).
+    The normal part of an impacting contact's bound becomes 0: every row of the contact is
+    raised by raised[c] = -min(-Phi/h, max_recovery) (polyhedral rows u_k = n + mu d_k all
+    carry the normal once), exact cone (eq. 18): its normal row only. The impulse of the
+    stage is then that of an impact at contact, the same at every arrival phase. Where any
+    contact impacts, the penetrating ones (-Phi/h > 0) get the normal bound 0 as well
+    (raised[c] < 0), so v = 0 is feasible. approach_out[c] = max(a, 0) for every contact with e > 0;
+    impacting[c] = 1 marks the impacting ones. Returns their count."""
     dim = normal.shape[1]
-    bounced = 0
+    rel = np.zeros(3)
+    count = 0
     for c in range(body_a.shape[0]):
+        approach_out[c] = 0.0
+        impacting[c] = 0
+        raised[c] = 0.0
         if e[c] <= 0.0:
             continue
         a = body_a[c]
         b = body_b[c]
+        _contact_velocity(a, b, wall[c], normal, c, radius, v_free, wall_velocity, dim, rel)
         approach = 0.0
         for d in range(dim):
-            other = v_free[b, d] if b >= 0 else wall_velocity[wall[c], d]
-            approach -= normal[c, d] * (v_free[a, d] - other)
-        if approach <= threshold or approach * h < gap[c]:
+            approach -= normal[c, d] * rel[d]
+        slip2 = 0.0
+        for d in range(dim):
+            t = rel[d] + approach * normal[c, d]
+            slip2 += t * t
+        approach_out[c] = max(approach, 0.0)
+        reach = h * (approach + friction_window * mu[c] * np.sqrt(slip2))
+        if approach <= threshold or reach < gap[c]:
             continue
-        delta = e[c] * approach - min(-gap[c] / h, max_recovery)
-        if delta <= 0.0:
+        count += 1
+        impacting[c] = 1
+        delta = -min(-gap[c] / h, max_recovery)
+        raised[c] = delta
+        _raise(lower, row_start, c, exact, delta)
+    if count == 0:
+        return 0
+    # no recovery in the compression: its impulse is the impact's alone (the correction
+    # stage restores -Phi/h), and v = 0 satisfies every row of the stage
+    for c in range(body_a.shape[0]):
+        recovery = min(-gap[c] / h, max_recovery)
+        if impacting[c] == 0 and recovery > 0.0:
+            raised[c] = -recovery
+            _raise(lower, row_start, c, exact, -recovery)
+    return count
+
+
+@njit(cache=True, inline="always")
+def _raise(lower, row_start, c, exact, delta):
+    """Raise contact c's normal bound by delta: its normal row (exact cone), every row
+    (polyhedral, each carrying the normal once)."""
+    last = row_start[c] + 1 if exact else row_start[c + 1]
+    for r in range(row_start[c], last):
+        lower[r] += delta
+
+
+@njit(cache=True, inline="always")
+def _contact_velocity(a, b, w, normal, c, radius, v, wall_velocity, dim, rel):
+    """rel = velocity of the contact point on a minus that on b (or on wall w); v is (N, ndof)
+    with the angular velocity after the dim linear entries (2D: one scalar)."""
+    if dim == 2:
+        # w x r with r = -R_a n on a, +R_b n on b: w (-r_y, r_x)
+        rel[0] = v[a, 0] + v[a, 2] * radius[a] * normal[c, 1]
+        rel[1] = v[a, 1] - v[a, 2] * radius[a] * normal[c, 0]
+        rel[2] = 0.0
+        if b >= 0:
+            rel[0] -= v[b, 0] - v[b, 2] * radius[b] * normal[c, 1]
+            rel[1] -= v[b, 1] + v[b, 2] * radius[b] * normal[c, 0]
+        else:
+            rel[0] -= wall_velocity[w, 0]
+            rel[1] -= wall_velocity[w, 1]
+        return
+    nx, ny, nz = normal[c, 0], normal[c, 1], normal[c, 2]
+    ra = radius[a]
+    # w x (-R n) = -R (w x n)
+    rel[0] = v[a, 0] - ra * (v[a, 4] * nz - v[a, 5] * ny)
+    rel[1] = v[a, 1] - ra * (v[a, 5] * nx - v[a, 3] * nz)
+    rel[2] = v[a, 2] - ra * (v[a, 3] * ny - v[a, 4] * nx)
+    if b >= 0:
+        rb = radius[b]
+        rel[0] -= v[b, 0] + rb * (v[b, 4] * nz - v[b, 5] * ny)
+        rel[1] -= v[b, 1] + rb * (v[b, 5] * nx - v[b, 3] * nz)
+        rel[2] -= v[b, 2] + rb * (v[b, 3] * ny - v[b, 4] * nx)
+    else:
+        for d in range(3):
+            rel[d] -= wall_velocity[w, d]
+
+
+@njit(cache=True)
+def impact_clusters(body_a, body_b, row_start, impacting, impulse, exact, n_bodies, root,
+                    expanding):
+    """expanding[c] = 1 for the contacts of the impact clusters: the bodies joined by
+    contacts whose compression impulse is positive, wherever such a cluster holds an
+    impacting contact (union-find over the bodies; a wall joins nothing). The whole
+    cluster's impulse is what stopped the impact -- a falling column stops on the floor
+    through every contact of the column -- so the whole of it is repeated in the expansion:
+    expanding only the impacting contacts would push the column's first body back with the
+    column's impulse, and the kinetic energy would grow. Clusters without an impact (a bed at
+    rest) get no expansion, so they stay at rest."""
+    for i in range(n_bodies):
+        root[i] = i
+    contacts = row_start.shape[0] - 1
+    for c in range(contacts):
+        b = body_b[c]
+        if b < 0 or _normal_part(impulse, row_start, c, exact) <= 0.0:
             continue
-        bounced += 1
-        last = row_start[c] + 1 if exact else row_start[c + 1]
-        for r in range(row_start[c], last):
-            lower[r] += delta
-    return bounced
+        ra = _find(root, body_a[c])
+        rb = _find(root, b)
+        if ra != rb:
+            root[max(ra, rb)] = min(ra, rb)
+    hit = np.zeros(n_bodies, np.bool_)
+    for c in range(contacts):
+        if impacting[c]:
+            hit[_find(root, body_a[c])] = True
+    for c in range(contacts):
+        expanding[c] = 1 if impacting[c] or (
+            _normal_part(impulse, row_start, c, exact) > 0.0
+            and hit[_find(root, body_a[c])]) else 0
+
+
+@njit(cache=True, inline="always")
+def _find(root, i):
+    while root[i] != i:
+        root[i] = root[root[i]]
+        i = root[i]
+    return i
+
+
+@njit(cache=True, inline="always")
+def _normal_part(values, row_start, c, exact):
+    """The normal part of contact c's rows: the first row (exact cone), the mean of the
+    rows (polyhedral, each carrying the normal once)."""
+    first = row_start[c]
+    if exact:
+        return values[first]
+    total = 0.0
+    for r in range(first, row_start[c + 1]):
+        total += values[r]
+    return total / (row_start[c + 1] - first)
+
+
+@njit(cache=True)
+def expansion_coefficients(row_start, e, expanding, approach, raised, after, exact, out):
+    """out[c] = the share of contact c's compression impulse that its expansion repeats:
+    e_c a_c / (a_c + lift_c) for a contact of an impact cluster (a_c its free approach, the
+    share is e_c where a_c = 0), 0 for the others.
+    lift_c = the normal part of g = A x - l after the compression, measured from the raised
+    bound (`after` holds g from the plain bounds, so lift = g_n - raised): zero for a contact
+    the compression stopped, mu |s| for one sliding under the relaxed cone (sec. 5.1), whose
+    compression impulse also carries that lift. The expansion then repeats e times the
+    impulse that stopped the approach, and the lift enters the rebound once, e a + mu |s|
+    (Newton's form with the relaxed cone), not (1 + e) times."""
+    for c in range(row_start.shape[0] - 1):
+        out[c] = 0.0
+        if expanding[c] == 0:
+            continue
+        lift = _normal_part(after, row_start, c, exact) - raised[c]
+        out[c] = e[c] if lift <= 0.0 else e[c] * approach[c] / (approach[c] + lift)
+
+
+@njit(cache=True)
+def expansion_multipliers(row_start, e, impulse, after, full, exact, out):
+    """The expansion stage of a Poisson impact (Anitescu & Potra 1997): contact c with
+    e[c] > 0 (expansion_coefficients) gets e_c times its compression impulse, out = e_c
+    (gamma_n + alpha_c gamma_t), in the multipliers of its rows (zero for the others).
+
+    Normal and tangential parts of a contact's multipliers: exact cone (eq. 18), the rows
+    [n; t1; t2] themselves; polyhedral (eq. 16), every row u_k = n + mu d_k carries the
+    normal once and sum_k d_k = 0, so the mean over the rows is the normal part and the
+    deviations from it the friction part (with rolling rows alike). The same split of the
+    row values g = A x - l gives the contact's slip coordinates.
+
+    alpha_c in [0, 1]: how much of the compression's friction acts again in the expansion.
+    `after` holds g after the compression, `full` g after an expansion with alpha = 1. A
+    contact still sliding the same way after that expansion keeps alpha = 1 (friction at its
+    Coulomb limit throughout, mu (1 + e) gamma_n in all); one that the full expansion would
+    make slide backwards gets the alpha that stops the slip (the least-squares root of the
+    slip, linear in alpha): static friction, the contact sticks; one that stuck at the end
+    of the compression gets alpha = 0. out stays in the cone (|alpha gamma_t| <= mu gamma_n,
+    polyhedral rows >= 0). Returns the count of contacts with an expansion impulse."""
+    count = 0
+    for c in range(row_start.shape[0] - 1):
+        first = row_start[c]
+        last = row_start[c + 1]
+        for r in range(first, last):
+            out[r] = 0.0
+        if e[c] <= 0.0:
+            continue
+        rows = last - first
+        if exact:
+            normal_gamma = impulse[first]
+            normal_after = after[first]
+            normal_full = full[first]
+            tangent_start = first + 1
+        else:
+            normal_gamma = 0.0
+            normal_after = 0.0
+            normal_full = 0.0
+            for r in range(first, last):
+                normal_gamma += impulse[r]
+                normal_after += after[r]
+                normal_full += full[r]
+            normal_gamma /= rows
+            normal_after /= rows
+            normal_full /= rows
+            tangent_start = first
+        if normal_gamma <= 0.0:
+            continue
+        count += 1
+        # alpha = s1 . (s1 - s2) / |s1 - s2|^2, clamped to [0, 1]
+        along = 0.0
+        change = 0.0
+        for r in range(tangent_start, last):
+            s1 = after[r] - (0.0 if exact else normal_after)
+            s2 = full[r] - (0.0 if exact else normal_full)
+            along += s1 * (s1 - s2)
+            change += (s1 - s2) * (s1 - s2)
+        alpha = 1.0
+        if change > 0.0:
+            alpha = min(1.0, max(0.0, along / change))
+        if exact:
+            out[first] = e[c] * normal_gamma
+            for r in range(first + 1, last):
+                out[r] = e[c] * alpha * impulse[r]
+        else:
+            for r in range(first, last):
+                out[r] = e[c] * (normal_gamma + alpha * (impulse[r] - normal_gamma))
+    return count
+
+
+@njit(cache=True)
+def normal_violation(g, row_start, exact):
+    """The largest penetration speed of the contacts' normal parts, max_c max(0, -g_n)
+    (g = A x - l; the normal part is the first row of an exact-cone contact, the mean of a
+    polyhedral one's rows)."""
+    worst = 0.0
+    for c in range(row_start.shape[0] - 1):
+        first = row_start[c]
+        last = row_start[c + 1]
+        if exact:
+            value = g[first]
+        else:
+            value = 0.0
+            for r in range(first, last):
+                value += g[r]
+            value /= last - first
+        worst = max(worst, -value)
+    return worst
+
+
+@njit(cache=True)
+def coulomb_shift(g, row_start, mu, exact, shift):
+    """De Saxce's shift of the normal bound for the Coulomb fixed point: shift[c] = the
+    contact's friction support mu h(s) of its slip s in the iterate (g = A x - l with the
+    unshifted bounds). Exact cone: mu_c |g_t| (g_t the tangential rows). Polyhedral rows
+    g_k = g_n + mu d_k . s (+ mu_r rho_j . w for rolling): mean_k g_k - min_k g_k, the
+    polygon's support max_k(-mu d_k . s), so the most opposed facet row is exactly the
+    normal one: with the bound lowered by the shift, the rows say g_n >= 0 and complementarity
+    makes the friction impulse oppose the slip at its limit (the sliding branch of Coulomb's
+    law) instead of lifting the contact by mu |s| (sec. 5.1). Frictionless contacts: 0."""
+    for c in range(row_start.shape[0] - 1):
+        first = row_start[c]
+        last = row_start[c + 1]
+        if last - first == 1:
+            shift[c] = 0.0
+            continue
+        if exact:
+            slip2 = 0.0
+            for r in range(first + 1, last):
+                slip2 += g[r] * g[r]
+            shift[c] = mu[c] * np.sqrt(slip2)
+        else:
+            mean = 0.0
+            low = np.inf
+            for r in range(first, last):
+                mean += g[r]
+                low = min(low, g[r])
+            shift[c] = mean / (last - first) - low
+
+
+@njit(cache=True)
+def shift_bounds(base, row_start, shift, exact, out):
+    """out = base with each contact's normal part lowered by shift[c] (exact cone: the normal
+    row; polyhedral: every row of the contact, each carrying the normal once)."""
+    for c in range(row_start.shape[0] - 1):
+        first = row_start[c]
+        last = first + 1 if exact else row_start[c + 1]
+        for r in range(first, row_start[c + 1]):
+            out[r] = base[r] - (shift[c] if r < last else 0.0)
 
 
 @njit(cache=True)

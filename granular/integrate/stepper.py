@@ -9,6 +9,7 @@ import numpy as np
 
 from ..contact import ContactFinder, match_previous
 from ..effects import effects_for
+from ..effects.coulomb import CoulombFixedPoint, FRICTION_MODELS
 from ..neighbor import CellList
 from ..qp import QPAssembler, OSQPSolver
 from ..qp.solver import Solver, SolveStatus
@@ -74,6 +75,11 @@ class Simulation:
     than epsilon / h cannot pass through a wall or another body unseen, while bodies moving
     together keep the plain epsilon (default True; False: Phi <= epsilon as given).
 
+    friction_model: 'ccp' (default) solves the step's cone complementarity problem as it is,
+    the relaxed law of sec. 5.1 (a sliding contact separates at mu |v_t|); 'coulomb' solves
+    Coulomb's law by a fixed point over it (effects/coulomb.py), keeping the CCP solution
+    where the fixed point does not converge (its status says so).
+
     domain: (lower, upper) corners of a box every body centre must stay in; a step that
     would take a body out stops with SimulationError naming the body and the step, before
     the state changes. None: no check.
@@ -82,7 +88,8 @@ class Simulation:
     def __init__(self, model, state, step_size: float, epsilon: float | None = None,
                  cone_facets: int = 8, solver=None, on_unsolved: str = "warn",
                  cone: str = "polyhedral", max_recovery_speed: float | None = None,
-                 adaptive_epsilon: bool = True, domain=None, fallback_solver=None):
+                 adaptive_epsilon: bool = True, domain=None, fallback_solver=None,
+                 friction_model: str = "ccp"):
         if not step_size > 0:
             raise ValueError(f"step_size must be > 0, got {step_size}")
         if on_unsolved not in ("warn", "raise"):
@@ -93,7 +100,12 @@ class Simulation:
         self.epsilon = self._default_epsilon(model) if epsilon is None else float(epsilon)
         if not self.epsilon >= 0:
             raise ValueError(f"epsilon must be >= 0, got {epsilon}")
-        self.effects = effects_for(model, cone_facets, state, self.h, cone, max_recovery_speed)
+        if friction_model not in FRICTION_MODELS:
+            raise ValueError(f"friction_model must be one of {FRICTION_MODELS}, got "
+                             f"{friction_model!r}")
+        self.friction_model = friction_model
+        self.effects = effects_for(model, cone_facets, state, self.h, cone, max_recovery_speed,
+                                   friction_model=friction_model)
         self.cone_facets = self.effects["friction"].facets if "friction" in self.effects else 1
         self.solver = solver or OSQPSolver()
         if not isinstance(self.solver, Solver):
@@ -122,6 +134,10 @@ class Simulation:
                 from ..qp import ClarabelSolver
                 fallback_solver = ClarabelSolver()
         self.fallback_solver = fallback_solver
+        if friction_model == "coulomb":
+            self.solver = CoulombFixedPoint(self.solver)
+            if fallback_solver is not None:
+                self.fallback_solver = CoulombFixedPoint(fallback_solver)
         self.fallbacks = 0  # steps the fallback solver had to solve
         self.cell_list = CellList(model.radius, model.dim)
         self.contact_finder = ContactFinder(model.dim, capacity=max(64, 4 * model.body_count))
@@ -133,6 +149,7 @@ class Simulation:
         self._contact_forces = [e for e in self.effects.values()
                                 if hasattr(e, "add_contact_forces")]
         self._bound_effects = [e for e in self.effects.values() if hasattr(e, "adjust_bounds")]
+        self._resolving_effects = [e for e in self.effects.values() if hasattr(e, "after_solve")]
         self.sqrt_mass = self.assembler.sqrt_mass
         self.mass_diagonal = self.sqrt_mass**2
         self._force = np.zeros(self.assembler.n_vars)
@@ -248,6 +265,8 @@ class Simulation:
         t2 = time.perf_counter()
 
         result = self._solve(qp, self.sqrt_mass * v, warm_impulse)
+        for effect in self._resolving_effects:
+            result = effect.after_solve(qp, result, self._solve)
         t3 = time.perf_counter()
 
         v_new = result.x / self.sqrt_mass

@@ -1,0 +1,301 @@
+"""Issue 12: impacts against rigid-body theory -- restitution that keeps every step feasible
+(a dense bed), at every arrival phase with friction, and Coulomb's law (friction_model
+coulomb) against the relaxed cone (ccp) in oblique impacts."""
+import warnings
+
+import numpy as np
+import pytest
+
+from granular.integrate import Simulation
+from granular.qp import ClarabelSolver, DualSolver, OSQPSolver
+from granular.scene import Scene
+
+R = 0.05
+
+
+def oblique_impact(dim, e, mu, tangential, normal=1.0, gap=0.0, friction_model="ccp",
+                   solver=None, cone="exact", h=1e-3, steps=None):
+    """A disk (2D) or sphere (3D) without gravity or spin, moving at `tangential` along the
+    floor and `normal` towards it, its gap `gap` at the start; returns (normal, tangential,
+    spin) velocities after the impact, spin as R w with the sign that turns it into rolling
+    (slip = v_t - R w)."""
+    scene = Scene(dim=dim, gravity=np.zeros(dim))
+    scene.add_material("default", friction=mu, restitution=e)
+    up = np.zeros(dim)
+    up[-1] = 1.0
+    scene.add_plane(np.zeros(dim), up)
+    position = up * (R + gap)
+    velocity = -normal * up
+    velocity[0] = tangential
+    scene.add_body(position, R, velocity=velocity)
+    model, state = scene.build()
+    sim = Simulation(model, state, h, solver=solver or DualSolver(tolerance=1e-10),
+                     cone=cone, friction_model=friction_model)
+    sim.run(steps or int(gap / (normal * h)) + 6)
+    spin = -state.angular_velocity[0, 0] if dim == 2 else state.angular_velocity[0, 1]
+    return state.velocity[0, -1], state.velocity[0, 0], R * spin, sim
+
+
+def shape(dim):
+    """I / (m R^2): the slip's inverse mass is (1 + 1/shape) / m."""
+    return 0.5 if dim == 2 else 0.4
+
+
+def coulomb_theory(dim, e, mu, tangential, normal=1.0):
+    """Rigid-body impact of a disk/sphere on a floor with Newton/Poisson restitution (the
+    same for this decoupled contact) and Coulomb friction: (normal, tangential, R w) after."""
+    k = shape(dim)
+    stop = tangential / (1 + 1 / k)            # the tangential impulse per mass that sticks
+    friction = min(stop, mu * (1 + e) * normal)
+    return e * normal, tangential - friction, friction / k
+
+
+def slide_threshold(dim, mu, e):
+    """tan(theta) of the approach above which the contact slides through the whole impact:
+    (1 + 1/k) mu (1 + e), 3.5 mu (1 + e) for a sphere."""
+    return (1 + 1 / shape(dim)) * mu * (1 + e)
+
+
+# ---- 2. the arrival phase -------------------------------------------------------------------
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("mu", [0.0, 0.3])
+def test_rebound_is_e_at_every_arrival_phase(dim, mu):
+    """40 starting gaps spread over one step of travel (and the friction window h mu |v_t|
+    beyond it): the normal rebound is e times the approach within 1% at each, sticking
+    impacts keep rolling without slip. Before issue 12, friction acted a step before the
+    restitution bound: 7 of 40 rebound low."""
+    e, h, a = 0.5, 1e-3, 1.0
+    tangential = 0.5 * slide_threshold(dim, 0.3, e) * a / (1 + e)   # sticks in the compression
+    rebounds, slips = [], []
+    for phase in np.linspace(0.0, 1.0, 40, endpoint=False):
+        gap = (1.0 + phase) * h * (a + mu * tangential) + 2 * h * a
+        vn, vt, spin, _ = oblique_impact(dim, e, mu, tangential, a, gap, h=h)
+        rebounds.append(vn / a)
+        slips.append(vt - spin)
+    assert np.array(rebounds) == pytest.approx(e, rel=0.01)
+    if mu > 0:
+        assert np.abs(slips) == pytest.approx(0.0, abs=1e-6 * a)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("friction_model,fraction", [("coulomb", 0.9), ("coulomb", 2.0)])
+def test_coulomb_impact_is_independent_of_the_arrival_phase(dim, friction_model, fraction):
+    """Under Coulomb's law the phase scan holds in every regime: sticking through the whole
+    impact though sliding in its compression (0.9 of the slide threshold) and sliding
+    throughout (twice the threshold), where the relaxed cone's lift made 24 of 40 arrivals
+    never bounce before issue 12."""
+    e, mu, h, a = 0.5, 0.3, 1e-3, 1.0
+    tangential = fraction * slide_threshold(dim, mu, e) * a
+    theory = coulomb_theory(dim, e, mu, tangential, a)
+    for phase in np.linspace(0.0, 1.0, 40, endpoint=False):
+        after = oblique_impact(dim, e, mu, tangential, a, (2.0 + phase) * h * a, h=h,
+                               friction_model=friction_model)[:3]
+        assert after == pytest.approx(theory, rel=0.01)
+
+
+# ---- 3. Coulomb's law against the relaxed cone ------------------------------------------------
+def project_on_cone(y, inverse_mass, mu):
+    """The nearest point of {y_n >= mu |y_t|} to y = (y_n, y_t) in the metric W^-1 (W =
+    diag(inverse_mass)): y itself, the apex, or the best point on one of the two boundary
+    rays (a 2D cone is the hull of its rays)."""
+    y = np.asarray(y, float)
+    if y[0] >= mu * abs(y[1]):
+        return y
+    metric = 1.0 / np.asarray(inverse_mass)
+    best, best_cost = np.zeros(2), float(y @ (metric * y))
+    for side in (1.0, -1.0):
+        d = np.array([mu, side])
+        t = max(0.0, float(d @ (metric * y)) / float(d @ (metric * d)))
+        cost = float((y - t * d) @ (metric * (y - t * d)))
+        if cost < best_cost:
+            best, best_cost = t * d, cost
+    return best
+
+
+def ccp_map(dim, e, mu, tangential, normal=1.0):
+    """The three stages of effects/restitution.py for one contact of the relaxed cone, in
+    contact space (normal, slip), W = diag(1, 1 + 1/k) / m (m = 1): compression = the cone
+    projection of the approach; expansion = e a / (a + lift) of its impulse, friction scaled
+    by the alpha that keeps the slip from reversing; correction = the projection again."""
+    w = np.array([1.0, 1.0 + 1.0 / shape(dim)])
+    free = np.array([-normal, tangential])
+    after = project_on_cone(free, w, mu)
+    impulse = (after - free) / w
+    share = e * normal / (normal + after[0])
+    full = after + share * w * impulse
+    alpha = 1.0
+    if full[1] != after[1]:
+        alpha = min(1.0, max(0.0, after[1] / (after[1] - full[1])))
+    expanded = after + share * w * impulse * np.array([1.0, alpha])
+    final = project_on_cone(expanded, w, mu)
+    # back to the body: the slip changes by (1 + 1/k) times the tangential impulse, the
+    # body's velocity by the impulse itself, R w by 1/k of it
+    tangential_impulse = (final[1] - tangential) / w[1]
+    return final[0], tangential + tangential_impulse, -tangential_impulse / shape(dim)
+
+
+CASES = [(dim, fraction) for dim in (2, 3) for fraction in (0.5, 1.0, 2.0, 4.0)]
+
+
+@pytest.mark.parametrize("dim,fraction", CASES)
+def test_oblique_impact_matches_rigid_body_coulomb_under_coulomb(dim, fraction):
+    """Rebound e a, tangential change min(stick, mu (1 + e) a), spin to match, within 1%,
+    on both sides of the slide threshold tan(theta) = 3.5 mu (1 + e) (sphere; 3 mu (1 + e)
+    for a disk) -- where the relaxed cone rebounds 72% high at twice the threshold."""
+    e, mu = 0.5, 0.3
+    tangential = fraction * slide_threshold(dim, mu, e)
+    after = oblique_impact(dim, e, mu, tangential, friction_model="coulomb")[:3]
+    assert after == pytest.approx(coulomb_theory(dim, e, mu, tangential), rel=0.01)
+
+
+@pytest.mark.parametrize("dim,fraction", CASES)
+def test_oblique_impact_follows_the_relaxed_map_under_ccp(dim, fraction):
+    e, mu = 0.5, 0.3
+    tangential = fraction * slide_threshold(dim, mu, e)
+    after = oblique_impact(dim, e, mu, tangential, friction_model="ccp")[:3]
+    assert after == pytest.approx(ccp_map(dim, e, mu, tangential), rel=1e-6, abs=1e-8)
+    if fraction > 1.0:      # the relaxation's excess over Coulomb's rebound
+        assert after[0] > 1.2 * e
+
+
+@pytest.mark.parametrize("solver,cone", [(OSQPSolver, "polyhedral"), (DualSolver, "exact"),
+                                         (ClarabelSolver, "exact"), (DualSolver, "polyhedral")])
+def test_coulomb_fixed_point_works_with_every_solver_and_cone(solver, cone):
+    e, mu = 0.5, 0.3
+    tangential = 2.0 * slide_threshold(2, mu, e)
+    after = oblique_impact(2, e, mu, tangential, friction_model="coulomb", solver=solver(),
+                           cone=cone)[:3]
+    assert after == pytest.approx(coulomb_theory(2, e, mu, tangential), rel=0.01)
+
+
+def test_an_inelastic_sliding_impact_stays_on_the_floor_under_coulomb():
+    """e = 0: Coulomb's sphere stops its approach and slides on; the relaxed cone sends it
+    off at mu |s| (0.24 m/s here before issue 12)."""
+    mu, tangential = 0.3, 2.0 * slide_threshold(3, 0.3, 0.0)
+    for model in ("coulomb", "ccp"):
+        vn, vt, spin, sim = oblique_impact(3, 0.0, mu, tangential, friction_model=model,
+                                           steps=20)
+        height = sim.state.position[0, 2] - R
+        if model == "coulomb":
+            assert abs(vn) < 1e-5 and abs(height) < 1e-7     # the fixed point's tolerance
+            assert vt == pytest.approx(tangential - mu, rel=1e-6)
+        else:
+            assert vn > 0.1 and height > 1e-3
+
+
+def sliding_sphere(friction_model, steps=100, h=1e-3):
+    """A sphere sliding on a floor under gravity at 3 m/s without spin (mu 0.2): it slides
+    for 2 v / (7 mu g) = 0.44 s before it rolls."""
+    scene = Scene(dim=3)
+    scene.add_material("default", friction=0.2)
+    scene.add_plane(np.zeros(3), [0.0, 0.0, 1.0])
+    scene.add_body([0.0, 0.0, R], R, velocity=[3.0, 0.0, 0.0])
+    model, state = scene.build()
+    sim = Simulation(model, state, h, friction_model=friction_model)
+    heights = []
+    for _ in range(steps):
+        sim.step()
+        heights.append(state.position[0, 2] - R)
+    return np.array(heights), state, sim
+
+
+def test_the_sliding_lift_vanishes_under_coulomb():
+    """The relaxed cone lifts a sliding contact by h mu |v_t| each step (sec. 5.1): the
+    sphere hops along the floor; Coulomb's law keeps it on it, and both decelerate at mu g."""
+    lifted, ccp_state, _ = sliding_sphere("ccp")
+    flat, state, sim = sliding_sphere("coulomb")
+    assert lifted.max() > 0.5 * 1e-3 * 0.2 * 2.0 * 1e-3      # h (h mu |v_t|) at least once
+    assert np.abs(flat).max() < 1e-7
+    assert state.velocity[0, 0] == pytest.approx(3.0 - 0.2 * 9.81 * state.time, rel=1e-6)
+    assert "coulomb" in sim.history[-1].status
+
+
+def test_where_the_fixed_point_stops_short_the_step_keeps_the_ccp_solution():
+    from granular.effects.coulomb import CoulombFixedPoint
+    e, mu = 0.5, 0.3
+    tangential = 2.0 * slide_threshold(3, mu, e)
+    capped = CoulombFixedPoint(DualSolver(tolerance=1e-10), max_iterations=0)
+    kept = oblique_impact(3, e, mu, tangential, solver=capped)
+    relaxed = oblique_impact(3, e, mu, tangential)
+    assert kept[:3] == pytest.approx(relaxed[:3], rel=1e-9)
+    statuses = [s.status for s in kept[3].history]
+    assert any("not converged" in s and "CCP solution kept" in s for s in statuses)
+    assert capped.unconverged > 0 and all(s.solved for s in kept[3].history)
+
+
+# ---- 1. restitution never makes a step infeasible ---------------------------------------------
+def wedged_pair(solver, cone, e=0.5):
+    """Two disks in a channel, no gravity: disk 1 arrives at the left wall at a = 1 m/s
+    (gap h a / 2) while disk 2 sits between it and the right wall with gaps delta << h e a.
+    A bound "leave the wall at e a" cannot hold (disk 2 has nowhere to go): the Newton form
+    made this QP infeasible; the Poisson stages solve it."""
+    h, a, delta, r = 1e-3, 1.0, 1e-5, 0.01
+    scene = Scene(dim=2, gravity=[0.0, 0.0])
+    scene.add_material("default", friction=0.3, restitution=e)
+    arrival = 0.5 * h * a
+    width = 4 * r + arrival + 2 * delta
+    scene.add_box([0.0, -1.0], [width, 1.0])
+    scene.add_bodies(np.array([[r + arrival, 0.0], [3 * r + arrival + delta, 0.0]]), r,
+                     velocities=[[-a, 0.0], [0.0, 0.0]])
+    model, state = scene.build()
+    sim = Simulation(model, state, h, solver=solver, cone=cone, epsilon=0.2 * r,
+                     on_unsolved="raise", domain=([0.0, -1.0], [width, 1.0]))
+    return sim
+
+
+@pytest.mark.parametrize("solver,cone", [(OSQPSolver, "polyhedral"), (DualSolver, "exact"),
+                                         (ClarabelSolver, "exact"), (DualSolver, "polyhedral")])
+def test_an_impact_with_nowhere_to_rebound_is_solved(solver, cone):
+    sim = wedged_pair(solver(), cone)
+    energy = sim.kinetic_energy()
+    for _ in range(3):      # the impact, and the pair at rest in the channel
+        stats = sim.step()
+        assert stats.solved, stats.status
+        assert sim.kinetic_energy() <= energy * (1 + 1e-9)
+        energy = sim.kinetic_energy()
+    assert sim.effects["restitution"].corrections > 0
+    # the pair fills the channel: no overlap beyond the solver's tolerance
+    assert sim.contacts.gap.min() > -1e-7
+
+
+def falling_lattice(side, layers, e=0.5, mu=0.5, r=0.002):
+    """side x side x layers touching spheres (r = 2 mm, a few microns of lateral jitter)
+    falling 2 cm into a closed box only 0.2 r wider than the lattice: the rows against the
+    walls are wedged, so their impacts have little room to rebound."""
+    scene = Scene(dim=3)
+    scene.add_material("default", friction=mu, restitution=e)
+    rng = np.random.default_rng(0)
+    spacing = 2.0 * r
+    grid = (np.arange(side) + 0.5) * spacing + 0.1 * r
+    position = np.array([[x, y, 0.02 + k * spacing] for k in range(layers) for y in grid
+                         for x in grid])
+    position[:, :2] += rng.uniform(-0.005, 0.005, (len(position), 2)) * r
+    scene.add_bodies(position, r)
+    upper = np.array([side * spacing + 0.2 * r, side * spacing + 0.2 * r,
+                      0.07 + layers * spacing])
+    scene.add_box(np.zeros(3), upper)
+    model, state = scene.build()
+    return model, state, (np.zeros(3), upper)
+
+
+@pytest.mark.slow
+def test_a_dense_bed_with_restitution_settles_with_every_step_solved(full_size):
+    """The issue's bed: e = 0.5, mu = 0.5, h = 1/300 s, exact cone, dual solver. With the
+    Newton bounds the QP of step 18 was infeasible (Clarabel: PrimalInfeasible) and bodies
+    left the box; every step must now be solved and the bed come to rest inside it. CI:
+    6 x 6 x 6 spheres for 0.3 s; --full: 10 x 10 x 10 for 0.5 s."""
+    side, layers, duration = (10, 10, 0.5) if full_size else (6, 6, 0.3)
+    model, state, box = falling_lattice(side, layers)
+    sim = Simulation(model, state, 1 / 300, solver=DualSolver(), cone="exact",
+                     on_unsolved="raise", domain=box)
+    impacts = 0
+    start = sim.kinetic_energy() + sim.potential_energy()
+    for _ in range(int(round(duration * 300))):
+        stats = sim.step()
+        assert stats.solved, stats.status
+        impacts += sim.effects["restitution"].bounced
+    assert impacts > 50
+    # at rest: what moves is a tiny part of the energy the fall released
+    fall = start - sim.potential_energy()
+    assert sim.kinetic_energy() < 1e-4 * fall
+    assert np.all((state.position > box[0]) & (state.position < box[1]))
