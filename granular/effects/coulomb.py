@@ -29,7 +29,7 @@ import numpy as np
 from ..qp import _dual_kernels
 from . import _kernels
 
-FRICTION_MODELS = ("ccp", "coulomb")
+
 
 
 class CoulombFixedPoint:

@@ -38,23 +38,24 @@ import numpy as np
 from ..qp import _dual_kernels
 from ..qp.solver import SolveStatus
 from . import _kernels
+from .base import Effect
 
 
-class Restitution:
+class Restitution(Effect):
     name = "restitution"
 
     @staticmethod
     def wanted(model) -> bool:
         return bool(np.any(model.restitution > 0.0)) and model.body_count > 0
 
-    def __init__(self, model, cone: str = "polyhedral", max_recovery: float = np.inf,
-                 friction_model: str = "ccp"):
-        self.model = model
-        self.exact = cone == "exact"
-        self.max_recovery = float(max_recovery)
+    def __init__(self, model, settings):
+        super().__init__(model, settings)
+        self.exact = settings.cone == "exact"
+        self.max_recovery = np.inf if settings.max_recovery_speed is None \
+            else float(settings.max_recovery_speed)
         # the relaxed cone's friction rows act from Phi <= h (a + mu |s|); Coulomb's with the
         # normal row (Phi <= h a)
-        self.coulomb = friction_model == "coulomb"
+        self.coulomb = settings.friction_model == "coulomb"
         self.e = np.zeros(64)
         self.approach = np.zeros(64)
         self.impacting = np.zeros(64, np.int64)
@@ -74,7 +75,7 @@ class Restitution:
             self.raised = np.zeros(2 * count)
             self.share = np.zeros(2 * count)
 
-    def adjust_bounds(self, qp, contacts, v_free, wall_velocity, h) -> None:
+    def bounds(self, ctx, qp, contacts, v_free) -> None:
         """Stage 1: mark this step's impacting contacts and raise their normal bounds to
         max(-Phi/h, 0) (after QPAssembler.assemble; v_free is M^-1 (M v + h f))."""
         c = contacts.count
@@ -88,11 +89,12 @@ class Restitution:
         self._contacts = contacts
         self.bounced = _kernels.impact_bounds(
             contacts.body_a, contacts.body_b, contacts.wall, contacts.gap, contacts.normal,
-            contacts.mu, e, self.model.radius, v, wall_velocity, h, self.model.bounce_speed,
+            contacts.mu, e, self.model.radius, v, ctx.wall_velocity, ctx.step_size,
+            self.model.bounce_speed,
             self.max_recovery, 0.0 if self.coulomb else 1.0, qp.row_start, self.exact,
             qp.lower, self.approach[:c], self.impacting[:c], self.raised[:c])
 
-    def after_solve(self, qp, result, solve):
+    def after_solve(self, ctx, qp, result, solve):
         """Stages 2 and 3 after the compression solve `result`; `solve(qp, warm_x,
         warm_impulse)` is the step's solver. Returns the step's result: the final velocity,
         the sum of the three stages' impulses."""
