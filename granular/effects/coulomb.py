@@ -43,6 +43,7 @@ class CoulombFixedPoint:
         self.max_iterations = int(max_iterations)
         self.unconverged = 0        # solves that kept the CCP solution
         self.last_iterations = 0    # fixed-point iterations (solves) of the last solve
+        self.solves = 0             # solves of the wrapped solver, all together
 
     def reset(self) -> None:
         self.inner.reset()
@@ -51,6 +52,7 @@ class CoulombFixedPoint:
         ccp = self.inner.solve(qp, warm_x, warm_impulse)
         ccp.x = np.array(ccp.x)    # a solver may hand out its own buffer, reused next solve
         self.last_iterations = 1
+        self.solves += 1
         contacts = qp.row_start.shape[0] - 1
         if not ccp.solved or qp.n_rows == contacts:    # unsolved, or no frictional row
             return ccp
@@ -77,6 +79,7 @@ class CoulombFixedPoint:
             _kernels.shift_bounds(base, qp.row_start, shift, exact, lower)
             result = self.inner.solve(shifted, result.x, result.impulse)
             self.last_iterations += 1
+            self.solves += 1
             iterations += result.iterations
             if not result.solved:
                 break
