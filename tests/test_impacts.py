@@ -299,3 +299,23 @@ def test_a_dense_bed_with_restitution_settles_with_every_step_solved(full_size):
     fall = start - sim.potential_energy()
     assert sim.kinetic_energy() < 1e-4 * fall
     assert np.all((state.position > box[0]) & (state.position < box[1]))
+
+
+def test_the_config_chooses_the_friction_model():
+    from granular.config import ConfigError, load_config
+    from granular.driver import make_simulation
+    from granular.effects.coulomb import CoulombFixedPoint
+    from granular.scene.from_config import build_scene
+    raw = dict(dim=2, name="slide", materials=[dict(name="default", friction=0.3)],
+               bodies=[dict(kind="single", position=[0.5, 0.05], radius=0.05)],
+               container=dict(kind="floor", lower=[0.0, 0.0], upper=[1.0, 1.0]),
+               run=dict(step_size=1e-3, duration=0.01, friction_model="coulomb"))
+    config = load_config(raw)
+    model, state = build_scene(config).build()
+    sim = make_simulation(config, model, state)
+    assert isinstance(sim.solver, CoulombFixedPoint) and sim.settings.friction_model == "coulomb"
+    raw["run"]["friction_model"] = "coulom"
+    with pytest.raises(ConfigError, match="run.friction_model.*'ccp', 'coulomb'"):
+        load_config(raw)
+    with pytest.raises(ValueError, match="friction_model"):
+        Simulation(model, state, 1e-3, friction_model="newton")

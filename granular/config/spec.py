@@ -58,8 +58,9 @@ DRAG = Section("drag", "Fluid drag on every body (a body force; 0: off).", [
 EFFECTS = Section("effects", "Optional physics of granular's scheme; each is off (and costs "
                   "nothing) unless asked for. Rolling resistance and cohesion are on where a "
                   "material pair has a non-zero coefficient.", [
-    Field("restitution", "bool", "Newton restitution with the materials' `restitution` e "
-          "(false: fully inelastic contacts, the paper's scheme)", False),
+    Field("restitution", "bool", "Poisson-type restitution (docs/effects.md) with the "
+          "materials' `restitution` e (false: fully inelastic contacts, the paper's scheme)",
+          False),
     Field("bounce_speed", "float", "restitution acts on contacts approaching faster than this",
           0.1, "m/s", minimum=0),
     Field("cohesion_range", "float", "cohesion acts on gaps up to this times the smaller "
@@ -155,7 +156,7 @@ RUN = Section("run", "Time stepping.", [
           "(the circular cone of eq. 18; needs solver dual or clarabel)", "polyhedral",
           choices=("polyhedral", "exact")),
     Field("friction_model", "choice", "friction law: ccp (the cone complementarity problem of "
-          "the paper as it is, which lifts a sliding contact by h mu |v_t|) or coulomb "
+          "the paper as it is, which lifts a sliding contact by h mu times its slip speed) or coulomb "
           "(Coulomb's law by a fixed point over it, effects/coulomb.py; a step where it does not "
           "converge keeps the ccp solution and says so in its status)", "ccp",
           choices=("ccp", "coulomb")),
