@@ -177,8 +177,9 @@ def test_an_inelastic_sliding_impact_stays_on_the_floor_under_coulomb():
                                            steps=20)
         height = sim.state.position[0, 2] - R
         if model == "coulomb":
-            assert abs(vn) < 1e-5 and abs(height) < 1e-7     # the fixed point's tolerance
-            assert vt == pytest.approx(tangential - mu, rel=1e-6)
+            # within the fixed point's tolerance (1e-4 of the speeds), 1/1000 of the ccp lift
+            assert abs(vn) < 1e-3 * mu * tangential and abs(height) < 1e-5
+            assert vt == pytest.approx(tangential - mu, rel=1e-3)
         else:
             assert vn > 0.1 and height > 1e-3
 

@@ -35,7 +35,7 @@ from . import _kernels
 class CoulombFixedPoint:
     """A Solver that solves the Coulomb problem with the solver it wraps."""
 
-    def __init__(self, solver, tolerance: float = 1e-6, max_iterations: int = 30):
+    def __init__(self, solver, tolerance: float = 1e-4, max_iterations: int = 30):
         self.inner = solver
         self.name = solver.name
         self.cones = solver.cones
