@@ -5,16 +5,25 @@ from .osqp_solver import OSQPSolver, kkt_residual
 from .dual_solver import DualSolver, DualSettings, contact_residuals
 from .conic_solver import ClarabelSolver, ClarabelSettings
 from .osqp_solver import OSQPSettings
+from .gauss_seidel import GaussSeidelSolver, GaussSeidelSettings
 
 SOLVERS = {"osqp": (OSQPSolver, OSQPSettings), "dual": (DualSolver, DualSettings),
-           "clarabel": (ClarabelSolver, ClarabelSettings)}
+           "clarabel": (ClarabelSolver, ClarabelSettings),
+           "gauss_seidel": (GaussSeidelSolver, GaussSeidelSettings)}
 
 
 def solver_by_name(name: str, tolerance: float | None = None,
-                   max_iterations: int | None = None):
-    """A step solver by its config name; None keeps that solver's default setting."""
+                   max_iterations: int | None = None, *, dim: int | None = None,
+                   cone: str = "polyhedral"):
+    """A step solver by its config name; None keeps that solver's default setting. "auto"
+    picks by the scene's dimension and cone (qp/auto.py), so it needs dim."""
+    if name == "auto":
+        if dim is None:
+            raise ValueError("solver 'auto' chooses by the scene: give dim")
+        from .auto import auto_solver
+        return auto_solver(dim, cone, tolerance, max_iterations)
     if name not in SOLVERS:
-        raise ValueError(f"unknown solver {name!r}; one of: {', '.join(SOLVERS)}")
+        raise ValueError(f"unknown solver {name!r}; one of: auto, {', '.join(SOLVERS)}")
     solver, settings = SOLVERS[name]
     given = dict(tolerance=tolerance, max_iterations=max_iterations)
     return solver(settings(**{k: v for k, v in given.items() if v is not None}))
@@ -22,4 +31,5 @@ def solver_by_name(name: str, tolerance: float | None = None,
 __all__ = ["ContactQP", "QPAssembler", "dense_reference", "OSQPSolver", "Solver", "SolveResult",
            "SolveStatus",
            "kkt_residual", "DualSolver", "DualSettings", "contact_residuals",
-           "ClarabelSolver", "ClarabelSettings", "OSQPSettings", "SOLVERS", "solver_by_name"]
+           "ClarabelSolver", "ClarabelSettings", "OSQPSettings", "GaussSeidelSolver",
+           "GaussSeidelSettings", "SOLVERS", "solver_by_name"]
