@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from granular.integrate import Simulation
-from granular.qp import ClarabelSolver, DualSolver, OSQPSolver
+from granular.qp import SOLVERS, DualSolver, solver_by_name
 from granular.scene import Scene
 
 R = 0.05
@@ -158,14 +158,20 @@ def test_oblique_impact_follows_the_relaxed_map_under_ccp(dim, fraction):
         assert after[0] > 1.2 * e
 
 
-@pytest.mark.parametrize("solver,cone", [(OSQPSolver, "polyhedral"), (DualSolver, "exact"),
-                                         (ClarabelSolver, "exact"), (DualSolver, "polyhedral")])
-def test_coulomb_fixed_point_works_with_every_solver_and_cone(solver, cone):
+def every_solver_and_cone():
+    """(solver name, cone) for every solver of the registry and each cone it solves."""
+    return [(name, cone) for name in SOLVERS for cone in ("polyhedral", "exact")
+            if cone in solver_by_name(name).cones]
+
+
+@pytest.mark.parametrize("name,cone", every_solver_and_cone())
+@pytest.mark.parametrize("dim", [2, 3])
+def test_coulomb_fixed_point_works_with_every_solver_and_cone(name, cone, dim):
     e, mu = 0.5, 0.3
-    tangential = 2.0 * slide_threshold(2, mu, e)
-    after = oblique_impact(2, e, mu, tangential, friction_model="coulomb", solver=solver(),
-                           cone=cone)[:3]
-    assert after == pytest.approx(coulomb_theory(2, e, mu, tangential), rel=0.01)
+    tangential = 2.0 * slide_threshold(dim, mu, e)
+    after = oblique_impact(dim, e, mu, tangential, friction_model="coulomb",
+                           solver=solver_by_name(name), cone=cone)[:3]
+    assert after == pytest.approx(coulomb_theory(dim, e, mu, tangential), rel=0.01)
 
 
 def test_an_inelastic_sliding_impact_stays_on_the_floor_under_coulomb():
@@ -244,10 +250,9 @@ def wedged_pair(solver, cone, e=0.5):
     return sim
 
 
-@pytest.mark.parametrize("solver,cone", [(OSQPSolver, "polyhedral"), (DualSolver, "exact"),
-                                         (ClarabelSolver, "exact"), (DualSolver, "polyhedral")])
-def test_an_impact_with_nowhere_to_rebound_is_solved(solver, cone):
-    sim = wedged_pair(solver(), cone)
+@pytest.mark.parametrize("name,cone", every_solver_and_cone())
+def test_an_impact_with_nowhere_to_rebound_is_solved(name, cone):
+    sim = wedged_pair(solver_by_name(name), cone)
     energy = sim.kinetic_energy()
     for _ in range(3):      # the impact, and the pair at rest in the channel
         stats = sim.step()
@@ -255,8 +260,9 @@ def test_an_impact_with_nowhere_to_rebound_is_solved(solver, cone):
         assert sim.kinetic_energy() <= energy * (1 + 1e-9)
         energy = sim.kinetic_energy()
     assert sim.effects["restitution"].corrections > 0
-    # the pair fills the channel: no overlap beyond the solver's tolerance
-    assert sim.contacts.gap.min() > -1e-7
+    # the pair fills the channel, overlapping by less than a twentieth of the gaps delta
+    # (the solvers' tolerances: Gauss-Seidel's default is 1e-2 of the speeds)
+    assert sim.contacts.gap.min() > -5e-7
 
 
 def falling_lattice(side, layers, e=0.5, mu=0.5, r=0.002):
