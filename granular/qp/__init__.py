@@ -6,10 +6,12 @@ from .dual_solver import DualSolver, DualSettings, contact_residuals
 from .conic_solver import ClarabelSolver, ClarabelSettings
 from .osqp_solver import OSQPSettings
 from .gauss_seidel import GaussSeidelSolver, GaussSeidelSettings
+from .interior_point import InteriorPointSolver, InteriorPointSettings
 
 SOLVERS = {"osqp": (OSQPSolver, OSQPSettings), "dual": (DualSolver, DualSettings),
            "clarabel": (ClarabelSolver, ClarabelSettings),
-           "gauss_seidel": (GaussSeidelSolver, GaussSeidelSettings)}
+           "gauss_seidel": (GaussSeidelSolver, GaussSeidelSettings),
+           "interior_point": (InteriorPointSolver, InteriorPointSettings)}
 
 
 def solver_by_name(name: str, tolerance: float | None = None,
@@ -32,4 +34,5 @@ __all__ = ["ContactQP", "QPAssembler", "dense_reference", "OSQPSolver", "Solver"
            "SolveStatus",
            "kkt_residual", "DualSolver", "DualSettings", "contact_residuals",
            "ClarabelSolver", "ClarabelSettings", "OSQPSettings", "GaussSeidelSolver",
-           "GaussSeidelSettings", "SOLVERS", "solver_by_name"]
+           "GaussSeidelSettings", "InteriorPointSolver", "InteriorPointSettings", "SOLVERS",
+           "solver_by_name"]
