@@ -253,11 +253,12 @@ def wedged_pair(solver, cone, e=0.5):
 @pytest.mark.parametrize("name,cone", every_solver_and_cone())
 def test_an_impact_with_nowhere_to_rebound_is_solved(name, cone):
     sim = wedged_pair(solver_by_name(name), cone)
-    energy = sim.kinetic_energy()
+    energy = start = sim.kinetic_energy()
     for _ in range(3):      # the impact, and the pair at rest in the channel
         stats = sim.step()
         assert stats.solved, stats.status
-        assert sim.kinetic_energy() <= energy * (1 + 1e-9)
+        # never more energy, but for the solver's noise at rest
+        assert sim.kinetic_energy() <= energy * (1 + 1e-9) + 1e-9 * start
         energy = sim.kinetic_energy()
     assert sim.effects["restitution"].corrections > 0
     # the pair fills the channel, overlapping by less than a twentieth of the gaps delta
