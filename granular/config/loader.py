@@ -7,13 +7,33 @@ from pathlib import Path
 
 import yaml
 
-from .schema import ConfigError, validate_section
+from .schema import ConfigError, shown, validate_section
 from .spec import MATERIAL, ROOT
+
+# A config is a few hundred nodes; aliases may repeat a node, but a document whose expansion
+# exceeds this is refused before anything walks it (a "billion laughs" bomb is ~10^9).
+MAX_EXPANDED_NODES = 100_000
+# names become file and directory names: runs/NAME-TIMESTAMP
+NAME_PATTERN = re.compile(r"[A-Za-z0-9_-]{1,100}")
 
 
 class _Loader(yaml.SafeLoader):
     """YAML 1.1 reads 1e-4 (no dot) as a string; users write it as a number, so read it as
-    one (YAML 1.2 does)."""
+    one (YAML 1.2 does). A key given twice is an error, not "the last one wins"."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                first = seen.setdefault(key, key_node)
+            except TypeError:
+                continue   # an unhashable key: construct_mapping itself reports it
+            if first is not key_node:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {shown(key)} (first at line "
+                    f"{first.start_mark.line + 1})", key_node.start_mark)
+        return super().construct_mapping(node, deep)
 
 
 _Loader.add_implicit_resolver(
@@ -26,23 +46,68 @@ _Loader.add_implicit_resolver(
     list("-+0123456789."))
 
 
+def _expanded_size(root) -> int:
+    """Nodes of the document with every alias expanded, counted without expanding (a node
+    reached twice is counted twice); stops as soon as the count passes the cap."""
+    sizes, open_nodes = {}, set()
+
+    def size(node):
+        key = id(node)
+        if key in sizes:
+            return sizes[key]
+        if key in open_nodes:
+            raise ConfigError("the YAML refers to itself through an alias (a recursive "
+                              "anchor)")
+        open_nodes.add(key)
+        total = 1
+        if isinstance(node, yaml.SequenceNode):
+            for child in node.value:
+                total += size(child)
+                if total > MAX_EXPANDED_NODES:
+                    break
+        elif isinstance(node, yaml.MappingNode):
+            for key_node, value_node in node.value:
+                total += size(key_node) + size(value_node)
+                if total > MAX_EXPANDED_NODES:
+                    break
+        open_nodes.discard(key)
+        sizes[key] = total
+        return total
+
+    return size(root)
+
+
 def _load_yaml(text: str):
-    return yaml.load(text, Loader=_Loader)
+    loader = _Loader(text)
+    try:
+        root = loader.get_single_node()
+        if root is None:
+            return None
+        if _expanded_size(root) > MAX_EXPANDED_NODES:
+            raise ConfigError(f"the YAML expands (through aliases) to more than "
+                              f"{MAX_EXPANDED_NODES} values; a scene config holds a few "
+                              f"hundred")
+        return loader.construct_document(root)
+    finally:
+        loader.dispose()
 
 
 def parse_override(text: str) -> tuple[list, object]:
     """'run.step_size=0.05' -> (['run', 'step_size'], 0.05); the value is read as YAML."""
     if "=" not in text:
-        raise ConfigError(f"--set {text!r}: expected KEY=VALUE, e.g. run.step_size=0.05")
+        raise ConfigError(f"--set {shown(text)}: expected KEY=VALUE, e.g. run.step_size=0.05")
     key, raw = text.split("=", 1)
     parts = key.strip().split(".")
     if not all(parts):
-        raise ConfigError(f"--set {text!r}: empty key part")
+        raise ConfigError(f"--set {shown(text)}: empty key part")
     path = [int(p) if p.isdigit() else p for p in parts]
     try:
         value = _load_yaml(raw)
     except yaml.YAMLError as error:
-        raise ConfigError(f"--set {key}: value {raw!r} is not valid YAML ({error})") from None
+        raise ConfigError(f"--set {key}: value {shown(raw)} is not valid YAML "
+                          f"({_one_line(error)})") from None
+    except ConfigError as error:
+        raise ConfigError(f"--set {key}: {error}") from None
     return path, value
 
 
@@ -67,18 +132,27 @@ def apply_override(data: dict, path: list, value) -> None:
     node[last] = value
 
 
+def _one_line(error: yaml.YAMLError) -> str:
+    mark = getattr(error, "problem_mark", None)
+    where = f"at line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+    problem = getattr(error, "problem", None) or str(error).splitlines()[0]
+    return where + problem
+
+
 def read_yaml(path: Path) -> dict:
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_bytes().decode("utf-8")
     except OSError as error:
         raise ConfigError(f"cannot read config {path}: {error.strerror}") from None
+    except UnicodeDecodeError as error:
+        raise ConfigError(f"{path}: not a text (UTF-8) file: byte {error.start} is "
+                          f"0x{error.object[error.start]:02x}; a config is YAML text") from None
     try:
         data = _load_yaml(text)
     except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(error, "problem", None) or str(error).splitlines()[0]
-        raise ConfigError(f"{path}: not valid YAML{where}: {problem}") from None
+        raise ConfigError(f"{path}: not valid YAML {_one_line(error)}") from None
+    except ConfigError as error:
+        raise ConfigError(f"{path}: {error}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of keys at the top, got "
                           f"{type(data).__name__}")
@@ -96,11 +170,20 @@ def load_config(source, overrides=(), name: str | None = None) -> dict:
         apply_override(data, *parse_override(text))
     dim = data.get("dim")
     if dim not in (2, 3):
-        raise ConfigError(f"dim: got {dim!r}; expected 2 or 3")
+        raise ConfigError(f"dim: got {shown(dim)}; expected 2 or 3")
     config = validate_section(ROOT, data, "", dim)
-    config["name"] = config["name"] or name or "scene"
+    if config["name"] is None:
+        config["name"] = slug(name or "scene")
+    elif not NAME_PATTERN.fullmatch(config["name"]):
+        raise ConfigError(f"name: got {shown(config['name'])}; expected 1 to 100 letters, "
+                          f"digits, - and _ (it names the run directory)")
     _check_consistency(config)
     return config
+
+
+def slug(text: str) -> str:
+    """`text` as a name of NAME_PATTERN: every other character becomes _."""
+    return re.sub(r"[^A-Za-z0-9_-]", "_", text)[:100] or "scene"
 
 
 def _check_consistency(config: dict) -> None:
@@ -114,7 +197,7 @@ def _check_consistency(config: dict) -> None:
         raise ConfigError("bodies: needs at least 1 entry (or set paper.example)")
     names = [m["name"] for m in config["materials"]]
     if len(set(names)) != len(names):
-        raise ConfigError(f"materials: names must be unique, got {names}")
+        raise ConfigError(f"materials: names must be unique, got {shown(names)}")
     if "default" not in names:
         # every key of a material, at its default (mu 0.5, 2500 kg/m^3, ...)
         config["materials"].insert(0, validate_section(MATERIAL, {"name": "default"},
@@ -123,7 +206,7 @@ def _check_consistency(config: dict) -> None:
 
     def known_material(key, value):
         if value not in names:
-            raise ConfigError(f"{key}: unknown material {value!r}; defined: {names}")
+            raise ConfigError(f"{key}: unknown material {shown(value)}; defined: {shown(names)}")
 
     for i, pair in enumerate(config["friction_pairs"]):
         known_material(f"friction_pairs.{i}.a", pair["a"])

@@ -4,6 +4,7 @@ documentation cannot drift from what is accepted."""
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -13,6 +14,17 @@ class ConfigError(ValueError):
 
 
 REQUIRED = object()  # marks a field without default
+
+_SHORT = reprlib.Repr()
+_SHORT.maxlevel, _SHORT.maxlist, _SHORT.maxdict, _SHORT.maxstring, _SHORT.maxother = \
+    3, 6, 6, 60, 60
+
+
+def shown(value) -> str:
+    """`value` as an error message prints it: one line, at most 120 characters (a value built
+    through YAML aliases can be astronomically long)."""
+    text = _SHORT.repr(value)
+    return text if len(text) <= 120 else text[:117] + "..."
 
 
 @dataclass
@@ -43,8 +55,8 @@ class Field:
         given = value
 
         def fail(reason=None):
-            shown = given if not isinstance(given, str) else repr(given)
-            raise ConfigError(f"{key}: got {shown}; {reason or 'expected ' + self.valid_text()}")
+            raise ConfigError(f"{key}: got {shown(given)}; "
+                              f"{reason or 'expected ' + self.valid_text()}")
 
         if self.kind in ("float|null", "vector|") and value is None:
             return None
@@ -107,12 +119,12 @@ def validate_section(section: Section, data, key_prefix: str, dim) -> dict:
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"{key_prefix or 'config'}: expected a mapping of keys, got "
-                          f"{type(data).__name__} {data!r}")
+                          f"{type(data).__name__} {shown(data)}")
     known = {f.name: f for f in section.fields}
     for key in data:
         if key not in known:
-            shown = key if isinstance(key, str) and key.isprintable() else repr(key)
-            where = f"{key_prefix}.{shown}" if key_prefix else shown
+            name = key if isinstance(key, str) and key.isprintable() else shown(key)
+            where = f"{key_prefix}.{name}" if key_prefix else name
             raise ConfigError(f"{where}: unknown key; valid keys here: "
                               + ", ".join(sorted(known)))
     out = {}
@@ -129,7 +141,7 @@ def validate_section(section: Section, data, key_prefix: str, dim) -> dict:
             else:
                 items = data[f.name]
             if not isinstance(items, list):
-                raise ConfigError(f"{key}: expected a list, got {items!r}")
+                raise ConfigError(f"{key}: expected a list, got {shown(items)}")
             if len(items) < f.min_items:
                 raise ConfigError(f"{key}: needs at least {f.min_items} entries")
             out[f.name] = [validate_section(f.item, item, f"{key}.{i}", dim)

@@ -186,7 +186,8 @@ PAPER = Section("paper", "Instead of `bodies`: one of the paper's planar example
 ])
 
 ROOT = Section("", "", [
-    Field("name", "str", "run name (default: the config file's name)", None),
+    Field("name", "str", "run name, 1 to 100 letters, digits, - and _ (it names the run "
+          "directory; default: the config file's name, other characters as _)", None),
     Field("dim", "choice", "2 (disks, 3 DOF each) or 3 (spheres, 6 DOF each)", choices=(2, 3)),
     Field("gravity", "vector|", "gravity vector; default -9.81 along the last (vertical) axis",
           None, "m/s^2"),

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config.loader import slug
 from .scene import PeerScene
 
 INSTALL = "apt-get install liggghts (Debian/Ubuntu; the program is `liggghts`)"
@@ -122,7 +123,7 @@ def input_script(scene: PeerScene) -> str:
     g = np.linalg.norm(scene.gravity)
     skin = 0.5 * scene.radius.max()
     lines = [
-        f"# {scene.name}: exported by granular (granular.peers.liggghts); SI units",
+        f"# {slug(scene.name)}: exported by granular (granular.peers.liggghts); SI units",
         "atom_style granular", "atom_modify map array", "boundary m m m", "newton off",
         "communicate single vel yes", "units si", "hard_particles yes", "processors 1 1 1",
         f"read_data {DATA_NAME}",

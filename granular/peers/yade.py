@@ -12,6 +12,7 @@ velocity over the coming step from granular's A sin(2 pi f (t - start)).
 from __future__ import annotations
 
 import json
+import shlex
 import shutil
 import subprocess
 import time
@@ -19,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config.loader import slug
 from .liggghts import PeerError, PeerRun
 from .scene import PeerScene
 
@@ -53,7 +55,7 @@ def script(scene: PeerScene) -> str:
     materials = "\n".join(
         f"material_ids.append(O.materials.append(FrictMat(young={_g(m.youngs_modulus)}, "
         f"poisson={_g(m.poisson_ratio)}, density={_g(m.density)}, "
-        f"frictionAngle=math.atan({_g(m.friction)}), label={m.name!r})))"
+        f"frictionAngle=math.atan({_g(m.friction)}), label={ascii(m.name)})))"
         for m in scene.materials)
     walls = "\n".join(
         f"wall_ids.append(O.bodies.append(wall({_g(w.coordinate)}, axis={w.axis}, sense=0, "
@@ -82,8 +84,22 @@ def drive():
 """
     runner = "    PyRunner(command='drive()', iterPeriod=1),\n" if scene.moving else ""
     g = scene.gravity
-    return f'''# {scene.name}: exported by granular (granular.peers.yade); SI units.
-# Run with: yade -n -x {SCRIPT_NAME}
+    return f'''# {slug(scene.name)}: exported by granular (granular.peers.yade); SI units.
+# Run with YADE's own Python (the yade launcher's #! line):
+#     python3 {SCRIPT_NAME} /usr/bin/yade [THREADS]
+import sys
+
+# The launcher, loaded under a name other than __main__, sets YADE up as a library: run as the
+# main program it would also start a Python console and an info server on TCP ports and print
+# the console's auth cookie.
+LAUNCHER = sys.argv[1]
+sys.argv = [LAUNCHER, "-n", "-j", sys.argv[2] if len(sys.argv) > 2 else "1"]
+with open(LAUNCHER) as handle:
+    exec(compile(handle.read(), LAUNCHER, "exec"),
+         {{"__name__": "yade_library", "__file__": LAUNCHER}})
+from yade import *
+from yade.utils import *
+
 import json
 import math
 import time
@@ -151,6 +167,16 @@ def export(scene: PeerScene, work: Path) -> Path:
     return path
 
 
+def _interpreter(launcher: str) -> list[str]:
+    """The command of the Python that `launcher` (the yade script) names in its #! line."""
+    with open(launcher, "rb") as handle:
+        first = handle.readline()
+    if not first.startswith(b"#!"):
+        raise PeerError(f"{launcher} has no #! line naming its Python; granular runs YADE "
+                        f"with the launcher's own interpreter")
+    return shlex.split(first[2:].decode(errors="replace"))
+
+
 def run(scene: PeerScene, work: Path, timeout: float = 600.0, threads: int = 1) -> PeerRun:
     exe = executable()
     if exe is None:
@@ -160,7 +186,7 @@ def run(scene: PeerScene, work: Path, timeout: float = 600.0, threads: int = 1) 
         (Path(work) / stale).unlink(missing_ok=True)
     start = time.perf_counter()
     try:
-        done = subprocess.run([exe, "-n", "-x", "-j", str(threads), path.name], cwd=work,
+        done = subprocess.run([*_interpreter(exe), path.name, exe, str(threads)], cwd=work,
                               capture_output=True, text=True, timeout=timeout,
                               stdin=subprocess.DEVNULL)
     except subprocess.TimeoutExpired:
