@@ -5,18 +5,25 @@ Outputs are flushed at every frame; a checkpoint is written every `output.checkp
 frames, at the end, on Ctrl-C and when a step fails, so nothing a run wrote is lost."""
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import hashlib
+import json
 import math
+import shutil
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
-import numpy as np
 import yaml
 
 from .config import ConfigError, load_config
 from .integrate import Simulation, SimulationError
-from .io.checkpoint import read_checkpoint, write_checkpoint
-from .io.hdf5 import TrajectoryWriter
+from .io.checkpoint import CHECKPOINT_NAME, read_checkpoint, write_checkpoint
+from .io.hdf5 import TrajectoryWriter, committed_frames, open_trajectory
 from .io.step_log import StepLog
 from .qp import solver_by_name
 from .scene.from_config import build_scene
@@ -51,18 +58,84 @@ def default_run_directory(config: dict) -> Path:
     return Path("runs") / f"{config['name']}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
-def _prepare_directory(out: Path) -> None:
+LOCK_NAME = ".lock"
+
+
+def run_id(config: dict) -> str:
+    """The run's identity: a hash of its resolved config (config.yaml), carried by
+    trajectory.h5 and checkpoint.npz so that a resume never mixes two runs' files."""
+    text = json.dumps(config, sort_keys=True)   # JSON: no YAML anchors for shared lists
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _write_config(out: Path, config: dict) -> str:
+    identity = run_id(config)
+    (out / "config.yaml").write_text(
+        f"# run {identity}: the hash of this resolved config; trajectory.h5 and "
+        f"checkpoint.npz carry it\n" + yaml.safe_dump(config, sort_keys=False))
+    return identity
+
+
+def _lock(out: Path):
+    """An exclusive lock on the run directory, held (the open file) for the whole run: a
+    second run or resume into it is refused instead of racing the first."""
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-test"
-        probe.write_text("ok")
-        probe.unlink()
+        handle = open(out / LOCK_NAME, "a")
     except OSError as error:
         raise ConfigError(f"output directory {out}: cannot write there ({error.strerror})") \
             from None
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        raise ConfigError(f"output directory {out} is in use by another granular run or "
+                          f"resume") from None
+    return handle
+
+
+def _take_directory(out: Path):
+    """Creates (or takes, if empty) the run directory and locks it; refuses one holding a run
+    or anything else (it would be overwritten)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ConfigError(f"output directory {out}: cannot write there ({error.strerror})") \
+            from None
+    lock = _lock(out)
     if (out / "trajectory.h5").exists():
+        lock.close()
         raise ConfigError(f"output directory {out} already holds a run; choose another --out "
                           f"or continue it with `granular resume {out}`")
+    others = sorted(p.name for p in out.iterdir() if p.name != LOCK_NAME)
+    if others:
+        lock.close()
+        raise ConfigError(f"output directory {out} is not empty ({', '.join(others[:3])}"
+                          f"{', ...' if len(others) > 3 else ''}) and holds no run; choose an "
+                          f"empty or new --out")
+    return lock
+
+
+class _StopRequest:
+    """Ctrl-C (SIGINT) during a run sets a flag that the loop reads between steps, so a frame
+    or a checkpoint is never cut in half; a second Ctrl-C interrupts at once."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def _handle(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
 
 
 class Progress:
@@ -103,16 +176,29 @@ class Progress:
 def run(config_source, out: Path | None = None, overrides=(), quiet: bool = False) -> Path:
     config = load_config(config_source, overrides)
     out = Path(out) if out else default_run_directory(config)
-    _prepare_directory(out)
     if config["paper"]["example"] != "none":
         from .paper.cli import run_config_example
-        (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
-        return run_config_example(config, out, quiet)
+        with _take_directory(out):
+            _write_config(out, config)
+            return run_config_example(config, out, quiet)
+    # the scene is built before the directory is made: a config error leaves nothing behind
     model, state = build_scene(config).build()
     sim = make_simulation(config, model, state)
     config["run"]["epsilon"] = sim.epsilon  # resolved: the default is derived from the radii
-    (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
-    return _advance(config, out, sim, resume=None, quiet=quiet)
+    with _take_directory(out):
+        try:
+            identity = _write_config(out, config)
+            return _advance(config, out, sim, identity, resume=None, quiet=quiet)
+        except OSError as error:
+            if (out / CHECKPOINT_NAME).exists():
+                raise                       # resumable: OutputError says how
+            # nothing to resume from: leave the directory as empty as it was found
+            for name in ("config.yaml", "trajectory.h5", "log.jsonl", CHECKPOINT_NAME + ".tmp"):
+                (out / name).unlink(missing_ok=True)
+            shutil.rmtree(out / "vtk", ignore_errors=True)
+            raise OutputError(f"{out}: writing the outputs failed before the first checkpoint "
+                              f"({error.strerror or error}); nothing was kept: make room and "
+                              f"run again") from None
 
 
 def resume(run_directory: Path, quiet: bool = False) -> Path:
@@ -120,21 +206,37 @@ def resume(run_directory: Path, quiet: bool = False) -> Path:
     config_path = out / "config.yaml"
     if not config_path.exists():
         raise ConfigError(f"{out}: not a run directory (no config.yaml)")
-    config = load_config(config_path, name=None)
-    checkpoint = read_checkpoint(out)
-    model, state = build_scene(config).build()
-    for name in ("radius", "mass", "inertia", "material"):
-        getattr(model, name)[:] = checkpoint[name]
-    state.time = float(checkpoint["time"])
-    for name in ("position", "orientation", "velocity", "angular_velocity"):
-        getattr(state, name)[:] = checkpoint[name]
-    sim = make_simulation(config, model, state)
-    sim.restore_warm_start(checkpoint["warm_keys"], checkpoint["warm_row_start"],
-                           checkpoint["warm_impulse"], int(checkpoint["step_count"]))
-    return _advance(config, out, sim, resume=checkpoint, quiet=quiet)
+    with _lock(out):
+        config = load_config(config_path, name=None)
+        identity = run_id(config)
+        checkpoint = read_checkpoint(out, identity)
+        model, state = build_scene(config).build()
+        for name in ("radius", "mass", "inertia", "material"):
+            getattr(model, name)[:] = checkpoint[name]
+        state.time = float(checkpoint["time"])
+        for name in ("position", "orientation", "velocity", "angular_velocity"):
+            getattr(state, name)[:] = checkpoint[name]
+        sim = make_simulation(config, model, state)
+        sim.restore_warm_start(checkpoint["warm_keys"], checkpoint["warm_row_start"],
+                               checkpoint["warm_impulse"], int(checkpoint["step_count"]))
+        return _advance(config, out, sim, identity, resume=checkpoint, quiet=quiet)
 
 
-def _advance(config, out: Path, sim: Simulation, resume, quiet: bool) -> Path:
+def _catch_up_vtk(vtk, trajectory_path: Path, frames: int) -> None:
+    """Writes the .vtu frames a killed or failed run wrote to trajectory.h5 but not to vtk/,
+    from trajectory.h5 itself, so both list the same frames after a resume."""
+    if vtk.frame_count >= frames:
+        vtk.truncate(frames)
+        return
+    with open_trajectory(trajectory_path) as f:
+        for k in range(vtk.frame_count, min(frames, committed_frames(f))):
+            state = SimpleNamespace(position=f["position"][k], velocity=f["velocity"][k],
+                                    angular_velocity=f["angular_velocity"][k],
+                                    orientation=f["orientation"][k])
+            vtk.write_frame(float(f["time"][k]), state, f["walls/point"][k])
+
+
+def _advance(config, out: Path, sim: Simulation, identity: str, resume, quiet: bool) -> Path:
     run_cfg, output = config["run"], config["output"]
     h = run_cfg["step_size"]
     total_steps = int(math.ceil(run_cfg["duration"] / h - 1e-9))
@@ -142,60 +244,71 @@ def _advance(config, out: Path, sim: Simulation, resume, quiet: bool) -> Path:
     model, state = sim.model, sim.state
     if resume is None:
         frames_done, steps_done = 0, 0
-        trajectory = TrajectoryWriter(out / "trajectory.h5", model, h, sim.epsilon)
-        log = StepLog(out / "log.jsonl", sim.solver.name)
     else:
         frames_done, steps_done = int(resume["frames"]), int(resume["step_count"])
-        trajectory = TrajectoryWriter(out / "trajectory.h5", model, h, sim.epsilon,
-                                      frame_count=frames_done, step_count=steps_done)
+    trajectory = log = vtk = None
+    try:
+        trajectory = TrajectoryWriter(out / "trajectory.h5", model, h, sim.epsilon, identity,
+                                      frame_count=None if resume is None else frames_done,
+                                      step_count=None if resume is None else steps_done)
         log = StepLog(out / "log.jsonl", sim.solver.name, keep_steps=steps_done)
-    vtk = None
-    if output["vtk"]:
-        from .io.vtk import VTKWriter
-        vtk = VTKWriter(out / "vtk", model)
-        if resume is not None:
-            vtk.truncate(frames_done)
+        if output["vtk"]:
+            from .io.vtk import VTKWriter
+            vtk = VTKWriter(out / "vtk", model)
+            if resume is not None:
+                _catch_up_vtk(vtk, out / "trajectory.h5", frames_done)
+    except OSError:
+        for writer in (trajectory, log, vtk):
+            if writer is not None:
+                with contextlib.suppress(OSError):
+                    writer.close()
+        raise
     writers = [w for w in (trajectory, vtk) if w is not None]
 
+    # sim.step_count of the last frame, so that a failed step (or a resume that fails again)
+    # does not write one state twice
+    written_at = [sim.step_count if trajectory.last_time == state.time else None]
+
     def write_frame():
+        if written_at[0] == sim.step_count:
+            return
         wall_points = model.walls.points_at(state.time)
         for writer in writers:
             writer.write_frame(state.time, state, wall_points)
         log.flush()
+        written_at[0] = sim.step_count
 
     def checkpoint():
-        write_checkpoint(out, sim, trajectory.frames)
+        write_checkpoint(out, sim, trajectory.frames, identity)
         sim.reset_solver()
 
     progress = Progress(total_steps, quiet)
     write_failed = False
     try:
-        if resume is None:
-            write_frame()
-            checkpoint()
-        while sim.step_count < total_steps:
-            try:
-                stats = sim.step()
-            except SimulationError as error:
+        with _StopRequest() as stop:
+            if resume is None:
                 write_frame()
                 checkpoint()
-                raise SimulationError(f"{error}; outputs flushed ({trajectory.frames} frames) "
-                                      f"and the checkpoint of step {sim.step_count} written "
-                                      f"in {out}") from None
-            trajectory.add_step(stats)
-            log.add_step(stats)
-            if not np.all(np.isfinite(state.position)):
-                bad = int(np.flatnonzero(~np.all(np.isfinite(state.position), axis=1))[0])
-                write_frame()
-                raise SimulationError(f"step {stats.step}: body {bad} has a non-finite "
-                                      f"position")
-            progress.update(sim.step_count, stats)
-            if sim.step_count % frame_steps == 0 or sim.step_count == total_steps:
-                write_frame()
-                if (trajectory.frames - 1) % output["checkpoint_frames"] == 0:
+            while sim.step_count < total_steps:
+                if stop.requested:
+                    raise KeyboardInterrupt
+                try:
+                    stats = sim.step()
+                except SimulationError as error:
+                    write_frame()
                     checkpoint()
-        checkpoint()
-        trajectory.mark_complete()
+                    raise SimulationError(
+                        f"{error}; outputs flushed ({trajectory.frames} frames) and the "
+                        f"checkpoint of step {sim.step_count} written in {out}") from None
+                trajectory.add_step(stats)
+                log.add_step(stats)
+                progress.update(sim.step_count, stats)
+                if sim.step_count % frame_steps == 0 or sim.step_count == total_steps:
+                    write_frame()
+                    if (trajectory.frames - 1) % output["checkpoint_frames"] == 0:
+                        checkpoint()
+            checkpoint()
+            trajectory.mark_complete()
     except OSError as error:
         write_failed = True
         raise OutputError(f"{out}: writing the outputs failed at step {sim.step_count} "

@@ -5,6 +5,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# no granular body moves faster than light: a scene or a step that would is refused as blown up
+SPEED_LIMIT = 299_792_458.0  # m/s
+
 
 def rotational_dof(dim: int) -> int:
     return 1 if dim == 2 else 3

@@ -69,16 +69,12 @@ def load_trajectory(path) -> Trajectory:
         path = path / TRAJECTORY_NAME
     if not path.exists():
         raise FileNotFoundError(f"no trajectory at {path}")
-    try:                                  # a running job may hold the file open
-        handle = h5py.File(path, "r", locking=False)
-    except TypeError:
-        handle = h5py.File(path, "r")
-    with handle as f:
+    from granular.io.hdf5 import committed_frames, open_trajectory
+
+    with open_trajectory(path) as f:   # also a file a running or killed job holds open
         dim = int(f.attrs["dim"])
         # a killed run may have grown some per-frame datasets one frame further than others
-        per_frame = [f[name] for name in ("time", "position", "velocity", "angular_velocity",
-                                          "orientation", "walls/point") if name in f]
-        frames = min(d.shape[0] for d in per_frame)
+        frames = committed_frames(f)
         time = np.asarray(f["time"][:frames], dtype=float)
         body_count = int(f["radius"].shape[0])
         rot, ori = (1, 1) if dim == 2 else (3, 4)

@@ -27,7 +27,7 @@ import yaml
 import granular
 from granular import Scene, Simulation, SimulationError, cli, driver
 from granular.config import load_config
-from granular.io.hdf5 import TrajectoryWriter
+from granular.io.hdf5 import TrajectoryWriter, committed_frames, open_trajectory
 from granular.paper import PlanarSimulation, PlanarSystem, Plane, bar
 from granular.qp import QPAssembler
 from granular.qp.osqp_solver import OSQPSettings, OSQPSolver
@@ -639,11 +639,11 @@ def test_sigkill_mid_run_leaves_a_readable_trajectory_and_resume_completes(tmp_p
     finally:
         if process.poll() is None:
             process.kill()
-    with h5py.File(out / "trajectory.h5", "r") as f:
-        frames = f["time"].shape[0]
+    with open_trajectory(out / "trajectory.h5") as f:   # marked as open by the killed writer
+        frames = committed_frames(f, verify=True)
         assert frames > 1
         position = f["position"][:frames]
-        assert np.all(np.isfinite(position)) and np.all(np.diff(f["time"][:]) > 0)
+        assert np.all(np.isfinite(position)) and np.all(np.diff(f["time"][:frames]) > 0)
         assert not f.attrs["complete"]
     checkpoint_frames = int(np.load(out / "checkpoint.npz")["frames"])
     assert 1 <= checkpoint_frames <= frames
@@ -676,11 +676,15 @@ def test_full_disk_is_a_clear_error_and_nothing_is_marked_complete(tmp_path, mon
     code = cli.main(["run", str(path), "--out", str(tmp_path / "run"), "--quiet"])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1, err
-    assert "No space left on device" in err and "incomplete" in err
-    assert f"holds {fail_at_frame} frames" in err
+    assert "No space left on device" in err
     monkeypatch.undo()
-    with h5py.File(tmp_path / "run" / "trajectory.h5") as f:
-        assert not f.attrs["complete"] and f["time"].shape[0] == fail_at_frame
+    if fail_at_frame == 0:   # nothing to resume from: the directory is left empty for a rerun
+        assert "nothing was kept" in err
+        assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [driver.LOCK_NAME]
+        return
+    assert "incomplete" in err and f"holds {fail_at_frame} frames" in err
+    with open_trajectory(tmp_path / "run" / "trajectory.h5") as f:
+        assert not f.attrs["complete"] and committed_frames(f) == fail_at_frame
 
 
 def test_output_directory_that_cannot_be_created_is_refused_before_the_run(tmp_path,
@@ -752,7 +756,7 @@ def check_cli_rejects_or_runs(tmp_path, text, monkeypatch, capsys):
     line on stderr that begins with the key at fault, and no run started."""
     started = []
     monkeypatch.setattr(driver, "_advance",
-                        lambda config, out, sim, resume, quiet: started.append(out) or out)
+                        lambda config, out, sim, identity, resume, quiet: started.append(out) or out)
     path = tmp_path / "fuzz.yaml"
     path.write_text(text)
     out = tmp_path / f"out{len(list(tmp_path.iterdir()))}"

@@ -2,11 +2,14 @@
 from __future__ import annotations
 
 import copy
+import math
+import os
 import re
 from pathlib import Path
 
 import yaml
 
+from ..model import SPEED_LIMIT
 from .schema import ConfigError, shown, validate_section
 from .spec import MATERIAL, ROOT
 
@@ -186,6 +189,71 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_-]", "_", text)[:100] or "scene"
 
 
+# Bytes a scene needs, roughly: per body (state, model, neighbour cells, warm start) and per
+# constraint row (its 2 x dof non-zeros as value and index, in the assembled matrix, the
+# solver's copy, its factorization and the warm start: 4 copies); a dense pack has about
+# 3 (2D) / 6 (3D) contacts per body, each with 1 + cone facets rows.
+BYTES_PER_BODY = 1024
+BYTES_PER_ROW_NONZERO = 12 * 4
+CONTACTS_PER_BODY = {2: 3, 3: 6}
+
+
+def estimated_bytes(config: dict) -> tuple[float, float]:
+    """(bytes for the bodies and their contact rows, bytes for the cone's facet table)."""
+    dim = config["dim"]
+    bodies = sum(group["count"] for group in config["bodies"])
+    facets = 2 if dim == 2 else config["run"]["cone_facets"]
+    dof = 3 if dim == 2 else 6
+    rows = bodies * CONTACTS_PER_BODY[dim] * (1.0 + facets)
+    return (bodies * BYTES_PER_BODY + rows * 2 * dof * BYTES_PER_ROW_NONZERO,
+            facets * dim * 8.0 * 4)
+
+
+def physical_memory() -> float:
+    try:
+        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return math.inf
+
+
+def _check_memory(config: dict) -> None:
+    """Refuses, before anything is allocated, a scene this machine cannot hold, naming the key
+    that makes it large."""
+    scene_bytes, facet_bytes = estimated_bytes(config)
+    total, memory = scene_bytes + facet_bytes, physical_memory()
+    if total <= memory:
+        return
+    modest = {**config, "run": {**config["run"], "cone_facets": 8}}
+    if config["dim"] == 3 and sum(estimated_bytes(modest)) <= memory:
+        key, value = "run.cone_facets", config["run"]["cone_facets"]
+    else:
+        index = max(range(len(config["bodies"])), key=lambda i: config["bodies"][i]["count"])
+        key, value = f"bodies.{index}.count", config["bodies"][index]["count"]
+    raise ConfigError(f"{key}: got {value}; the scene would need about {total / 2**30:.3g} GiB "
+                      f"(estimated from the body counts and run.cone_facets), more than this "
+                      f"machine's {memory / 2**30:.3g} GiB")
+
+
+def _check_speeds(config: dict) -> None:
+    """Gravity and drive that would take a body past SPEED_LIMIT within the run are refused:
+    such a run could only blow up."""
+    run, drive = config["run"], config["drive"]
+    gravity = config["gravity"]
+    if gravity is not None and math.hypot(*gravity) * run["duration"] > SPEED_LIMIT:
+        raise ConfigError(f"gravity: got {shown(gravity)}; over run.duration = "
+                          f"{run['duration']:g} s it would accelerate a body past the speed of "
+                          f"light ({SPEED_LIMIT:.3g} m/s)")
+    if drive["kind"] != "none":
+        omega = 2 * math.pi * drive["frequency"]
+        if drive["amplitude"] is not None:
+            key, speed = "amplitude", drive["amplitude"] * omega
+        else:
+            key, speed = "gamma", drive["gamma"] * 9.81 / omega
+        if speed > SPEED_LIMIT:
+            raise ConfigError(f"drive.{key}: got {drive[key]:g}; the container would move at "
+                              f"{speed:.3g} m/s, faster than light")
+
+
 def _check_consistency(config: dict) -> None:
     """Rules that tie keys together (each error names the key to change)."""
     if config["paper"]["example"] != "none":
@@ -264,6 +332,8 @@ def _check_consistency(config: dict) -> None:
             raise ConfigError("drive.amplitude: give exactly one of drive.amplitude and "
                               "drive.gamma")
     run = config["run"]
+    _check_speeds(config)
+    _check_memory(config)
     if drive["kind"] != "none" and drive["frequency"] * run["step_size"] > 0.5:
         raise ConfigError(f"drive.frequency: got {drive['frequency']:g} Hz; a period must span "
                           f"at least 2 steps: at most 1 / (2 run.step_size) = "

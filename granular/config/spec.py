@@ -5,7 +5,8 @@ from .schema import REQUIRED, Field, ListOf, Section
 SIZE = Section("size", "The size distribution of a body group (or give `radius` for equal bodies).", [
     Field("distribution", "choice", "how radii are drawn", "mono",
           choices=("mono", "bi", "uniform", "lognormal")),
-    Field("value", "float|null", "radius of every body (mono)", None, "m", minimum=0),
+    Field("value", "float|null", "radius of every body (mono)", None, "m", minimum=0,
+          exclusive_minimum=True),
     Field("small", "float|null", "small radius (bi)", None, "m", minimum=0,
           exclusive_minimum=True),
     Field("large", "float|null", "large radius (bi)", None, "m", minimum=0,
@@ -81,7 +82,7 @@ BODY_GROUP = Section("bodies", "", [
     Field("count", "int", "number of bodies (lattice, random, pour)", 1, minimum=1,
           maximum=100_000_000),
     Field("radius", "float|null", "radius of every body (shorthand for size: mono)", None, "m",
-          minimum=0),
+          minimum=0, exclusive_minimum=True),
     SIZE,
     REGION,
     Field("position", "vector|", "centre of a single body", None, "m"),
@@ -128,8 +129,8 @@ SOLVER = Section("solver", "The QP solver of eq. (16).", [
           choices=("osqp", "dual", "clarabel")),
     Field("tolerance", "float", "absolute and relative tolerance", 1e-6, minimum=0,
           exclusive_minimum=True),
-    Field("max_iterations", "int", "iteration limit (an unsolved step is retried with 10x)",
-          20000, minimum=1),
+    Field("max_iterations", "int", "iteration limit (an unsolved step is retried with 10x, "
+          "which must fit OSQP's 32-bit count)", 20000, minimum=1, maximum=(2**31 - 1) // 10),
     Field("fallback", "choice", "solver for a step still unsolved after the retry (its "
           "status in log.jsonl then reads `fallback clarabel: ...`); none: no fallback",
           "clarabel", choices=("clarabel", "none")),

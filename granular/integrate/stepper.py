@@ -9,6 +9,7 @@ import numpy as np
 
 from ..contact import ContactFinder, match_previous
 from ..effects import effects_for
+from ..model import SPEED_LIMIT
 from ..neighbor import CellList
 from ..qp import QPAssembler, OSQPSolver
 from ..qp.solver import Solver, SolveStatus
@@ -204,6 +205,21 @@ class Simulation:
         return second
 
     # ---------------------------------------------------------------------------------------
+    def _check_bounded(self, v_new: np.ndarray, impulse: np.ndarray) -> None:
+        """A step's velocities (rim speed for spins) stay below SPEED_LIMIT and its impulses
+        finite, or the run stops before the state takes them."""
+        model = self.model
+        v = v_new.reshape(model.body_count, model.dof_per_body)
+        speed = np.maximum(np.abs(v[:, :model.dim]).max(axis=1),
+                           np.abs(v[:, model.dim:]).max(axis=1) * model.radius)
+        if speed.max() > SPEED_LIMIT:
+            bad = int(np.argmax(speed))
+            raise SimulationError(f"step {self.step_count}: body {bad} would move at "
+                                  f"{speed[bad]:.3g} m/s, faster than light: the scene has blown "
+                                  f"up (gravity, drive or recovery speed too large?)")
+        if not np.all(np.isfinite(impulse)):
+            raise SimulationError(f"step {self.step_count}: non-finite contact impulse")
+
     def step(self) -> StepStats:
         model, state, h = self.model, self.state, self.h
         t = state.time
@@ -272,6 +288,7 @@ class Simulation:
             if self.on_unsolved == "raise":
                 raise SimulationError(message)
             warnings.warn(message, RuntimeWarning, stacklevel=2)
+        self._check_bounded(v_new, result.impulse)
         if self.domain is not None:
             self._check_domain(state.position + h * v_new.reshape(
                 model.body_count, -1)[:, :model.dim])

@@ -1,7 +1,21 @@
-"""trajectory.h5: the contract of DESIGN.md. Frames are appended and flushed one by one, so a
-killed run leaves a file readable up to its last flushed frame."""
+"""trajectory.h5: the contract of DESIGN.md, written so that a writer killed at any instant
+leaves a file that opens and holds every frame it reported.
+
+Crash consistency: the file is written in HDF5's single-writer/multiple-reader (SWMR) mode,
+in which the library orders its metadata writes so that the file on disk is consistent at
+every instant (a SIGKILL leaves what the page cache holds, which is what a concurrent reader
+would see). Each frame is appended and flushed; a frame counts once every per-frame dataset
+has it and its CRC-32 (`frame_checksum`, over the frame's values of FRAME_DATASETS) matches:
+a frame cut by a kill is not counted, a frame damaged later is reported by number. A file
+left by a killed SWMR writer keeps its "open for writing" mark, so it is read with SWMR read
+access (open_trajectory) and a resume rewrites it (TrajectoryWriter.resume_file)."""
 from __future__ import annotations
 
+import contextlib
+import errno
+import os
+import re
+import zlib
 from dataclasses import fields
 from pathlib import Path
 
@@ -11,72 +25,187 @@ import numpy as np
 from ..integrate import StepStats
 
 _STEP_COLUMNS = [f.name for f in fields(StepStats)]
+FRAME_DATASETS = ("time", "position", "velocity", "angular_velocity", "orientation",
+                  "walls/point")
+CHECKSUM = "frame_checksum"
+STATUS_BYTES = 160   # steps/status is fixed-length: variable-length strings live in a heap
+
+
+class TrajectoryDamaged(ValueError):
+    """trajectory.h5 cannot be read back as written: the message names the file and frame."""
+
+
+@contextlib.contextmanager
+def _writing(writer):
+    """HDF5 reports a failed write (ENOSPC, EIO, ...) as a RuntimeError or OSError with the
+    errno in its text: it becomes one OSError, and the file is closed at once, so that h5py
+    does not retry the flush when the handle is collected (tracebacks, then a crash)."""
+    try:
+        yield
+    except (RuntimeError, OSError) as error:
+        found = re.search(r"errno = (\d+)", str(error))
+        code = getattr(error, "errno", None) or (int(found.group(1)) if found else errno.EIO)
+        handle = getattr(writer, "file", None)
+        with contextlib.suppress(Exception):
+            handle.close()
+        raise OSError(code, os.strerror(code), str(writer.path)) from None
+
+
+def open_trajectory(path: Path) -> h5py.File:
+    """Read-only handle, also of a file a killed writer left marked as open for writing."""
+    try:
+        return h5py.File(path, "r", locking=False)
+    except OSError:
+        pass
+    try:
+        return h5py.File(path, "r", libver="latest", swmr=True, locking=False)
+    except OSError as error:
+        raise TrajectoryDamaged(f"{path}: damaged, HDF5 cannot open it "
+                                f"({str(error).splitlines()[0]})") from None
+
+
+def frame_checksum(values) -> int:
+    crc = 0
+    for value in values:
+        crc = zlib.crc32(np.ascontiguousarray(value, dtype="<f8").tobytes(), crc)
+    return crc
+
+
+def committed_frames(f: h5py.File, verify: bool = False) -> int:
+    """Frames held in full: every per-frame dataset has them and (files with checksums) the
+    last one's checksum matches; with verify=True every frame is checked and a damaged one
+    raises TrajectoryDamaged naming it."""
+    names = [n for n in FRAME_DATASETS if n in f]
+    frames = min(f[n].shape[0] for n in names)
+    if CHECKSUM not in f:
+        return frames
+    frames = min(frames, f[CHECKSUM].shape[0])
+    stored = f[CHECKSUM][:frames]
+
+    def intact(k):
+        return frame_checksum(f[n][k] for n in names) == int(stored[k])
+
+    if frames and not intact(frames - 1):
+        frames -= 1           # the frame a killed writer was flushing
+    if verify:
+        for k in range(frames):
+            if not intact(k):
+                raise TrajectoryDamaged(
+                    f"{f.filename}: frame {k} (t = {f['time'][k]:.6g} s) does not match its "
+                    f"checksum: the file was damaged after it was written")
+    return frames
 
 
 class TrajectoryWriter:
     def __init__(self, path: Path, model, step_size: float, epsilon: float,
-                 frame_count: int | None = None, step_count: int | None = None):
+                 run_id: str = "", frame_count: int | None = None,
+                 step_count: int | None = None):
         """A new file, or (frame_count/step_count given) an existing one cut back to that
         many frames and steps so a resumed run continues exactly after its checkpoint."""
         self.path = Path(path)
         self.model = model
-        dim, n, w = model.dim, model.body_count, model.walls.count
-        rot = 1 if dim == 2 else 3
-        if frame_count is None:
-            self.file = h5py.File(self.path, "w")
-            f = self.file
-            # `complete` turns true only when the run has taken all its steps
-            f.attrs.update(dim=dim, h=step_size, epsilon=epsilon, body_count=n, complete=False)
-            f.create_dataset("radius", data=model.radius)
-            f.create_dataset("mass", data=model.mass)
-            f.create_dataset("material", data=model.material)
-            f.create_dataset("material_names", data=np.array(model.material_names, dtype="S"))
-            self._grow("time", ())
-            self._grow("position", (n, dim))
-            self._grow("velocity", (n, dim))
-            self._grow("angular_velocity", (n, rot))
-            self._grow("orientation", (n, 1 if dim == 2 else 4))
-            walls = f.create_group("walls")
-            walls.create_dataset("normal", data=model.walls.normal.reshape(w, dim))
-            walls.create_dataset("group", data=np.array(model.walls.group, dtype="S"))
-            self._grow("walls/point", (w, dim))
-            steps = f.create_group("steps")
-            for name in _STEP_COLUMNS:
-                dtype = h5py.string_dtype() if name == "status" else "f8"
-                steps.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype,
-                                     chunks=(1024,))
-            self.frames = 0
-            self.steps = 0
-        else:
-            self.file = h5py.File(self.path, "a")
-            for name in ("time", "position", "velocity", "angular_velocity", "orientation",
-                         "walls/point"):
-                self.file[name].resize(frame_count, axis=0)
-            for name in _STEP_COLUMNS:
-                self.file["steps"][name].resize(step_count, axis=0)
-            self.frames, self.steps = frame_count, step_count
-            self.file.attrs["complete"] = False
         self._pending: list[StepStats] = []
-        self.file.flush()
+        with _writing(self):
+            if frame_count is None:
+                self._create(model, step_size, epsilon, run_id)
+                self.frames = self.steps = 0
+            else:
+                self.resume_file(self.path, run_id, frame_count, step_count)
+                self.file = h5py.File(self.path, "a", libver="latest", locking=False)
+                self.frames, self.steps = frame_count, step_count
+            self.file.swmr_mode = True
 
-    def _grow(self, name, shape):
-        self.file.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape), dtype="f8",
-                                 chunks=(1, *shape) if shape else (1024,))
+    def _create(self, model, step_size, epsilon, run_id) -> None:
+        dim, n, w = model.dim, model.body_count, model.walls.count
+        f = self.file = h5py.File(self.path, "w", libver="latest", locking=False)
+        # `complete` turns true only when the run has taken all its steps
+        f.attrs.update(dim=dim, h=step_size, epsilon=epsilon, body_count=n, complete=False,
+                       run_id=run_id)
+        f.create_dataset("radius", data=model.radius)
+        f.create_dataset("mass", data=model.mass)
+        f.create_dataset("material", data=model.material)
+        f.create_dataset("material_names", data=np.array(
+            [name.encode() for name in model.material_names], dtype="S"))
+
+        def grow(name, shape, dtype="f8"):
+            # a zero-length axis (no walls) is left unlimited: chunks cannot be empty
+            f.create_dataset(name, shape=(0, *shape), dtype=dtype,
+                             maxshape=(None, *(s or None for s in shape)),
+                             chunks=(1, *(s or 1 for s in shape)) if shape else (1024,))
+
+        grow("time", ())
+        grow("position", (n, dim))
+        grow("velocity", (n, dim))
+        grow("angular_velocity", (n, 1 if dim == 2 else 3))
+        grow("orientation", (n, 1 if dim == 2 else 4))
+        grow(CHECKSUM, (), "u4")
+        walls = f.create_group("walls")
+        walls.create_dataset("normal", data=model.walls.normal.reshape(w, dim))
+        walls.create_dataset("group", data=np.array(model.walls.group, dtype="S"))
+        grow("walls/point", (w, dim))
+        for name in _STEP_COLUMNS:
+            grow(f"steps/{name}", (), f"S{STATUS_BYTES}" if name == "status" else "f8")
+        f.flush()
+
+    @staticmethod
+    def resume_file(path: Path, run_id: str, frame_count: int, step_count: int) -> None:
+        """Rewrites `path` holding frames 0 .. frame_count - 1 and steps 0 .. step_count - 1,
+        after checking that it belongs to run `run_id` and that those frames are intact (a
+        SWMR file is cut back this way: it cannot shrink in place)."""
+        tmp = path.with_name(path.name + ".tmp")
+        if not path.exists():
+            raise TrajectoryDamaged(f"{path}: missing; the run cannot be resumed without the "
+                                    f"frames it wrote (start it again into a new --out)")
+        with open_trajectory(path) as src:
+            found = str(src.attrs.get("run_id", ""))
+            if found != run_id:
+                raise TrajectoryDamaged(f"{path}: belongs to another run (run id {found or '?'}, "
+                                        f"config.yaml's is {run_id})")
+            held = committed_frames(src, verify=True)
+            steps_held = min(src["steps"][name].shape[0] for name in _STEP_COLUMNS)
+            if held < frame_count or steps_held < step_count:
+                raise TrajectoryDamaged(f"{path}: holds {held} frames and {steps_held} steps; "
+                                        f"the checkpoint needs {frame_count} and {step_count}")
+            with h5py.File(tmp, "w", libver="latest", locking=False) as dst:
+                dst.attrs.update(src.attrs)
+                dst.attrs["complete"] = False
+
+                def copy(name, item):
+                    if not isinstance(item, h5py.Dataset):
+                        dst.require_group(name)
+                        return
+                    keep = (frame_count if name in FRAME_DATASETS or name == CHECKSUM else
+                            step_count if name.startswith("steps/") else None)
+                    if keep is None:
+                        dst.create_dataset(name, data=item[()])
+                    else:
+                        dst.create_dataset(name, data=item[:keep], maxshape=item.maxshape,
+                                           chunks=item.chunks)
+
+                src.visititems(copy)
+            os.replace(tmp, path)
+
+    @property
+    def last_time(self) -> float | None:
+        """Time of the last frame written (None before the first)."""
+        return float(self.file["time"][self.frames - 1]) if self.frames else None
 
     def add_step(self, stats: StepStats) -> None:
         self._pending.append(stats)
 
     def write_frame(self, time: float, state, wall_points: np.ndarray) -> None:
         f, k = self.file, self.frames
-        for name, value in (("time", time), ("position", state.position),
-                            ("velocity", state.velocity),
-                            ("angular_velocity", state.angular_velocity),
-                            ("orientation", state.orientation), ("walls/point", wall_points)):
-            f[name].resize(k + 1, axis=0)
-            f[name][k] = value
-        self.frames += 1
-        self._flush_steps()
-        f.flush()
+        values = (time, state.position, state.velocity, state.angular_velocity,
+                  state.orientation, wall_points)
+        with _writing(self):
+            for name, value in zip(FRAME_DATASETS, values):
+                f[name].resize(k + 1, axis=0)
+                f[name][k] = value
+            f[CHECKSUM].resize(k + 1, axis=0)
+            f[CHECKSUM][k] = frame_checksum(values)
+            self._flush_steps()
+            f.flush()
+        self.frames += 1   # reported only once flushed
 
     def _flush_steps(self):
         if not self._pending:
@@ -86,17 +215,22 @@ class TrajectoryWriter:
         for name in _STEP_COLUMNS:
             column = steps[name]
             column.resize(start + count, axis=0)
-            column[start:] = [getattr(s, name) for s in self._pending]
+            values = [getattr(s, name) for s in self._pending]
+            if name == "status":
+                values = [v.encode()[:STATUS_BYTES] for v in values]
+            column[start:] = values
         self.steps += count
         self._pending.clear()
 
     def mark_complete(self) -> None:
-        self._flush_steps()
-        self.file.attrs["complete"] = True
-        self.file.flush()
+        with _writing(self):
+            self._flush_steps()
+            self.file.attrs["complete"] = True
+            self.file.flush()
 
     def close(self) -> None:
         if self.file.id.valid:
-            self._flush_steps()
-            self.file.flush()
-            self.file.close()
+            with _writing(self):
+                self._flush_steps()
+                self.file.flush()
+                self.file.close()

@@ -3,6 +3,7 @@ wall seconds), written as the run goes and flushed with every frame."""
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 
@@ -16,8 +17,10 @@ class StepLog:
         else:
             lines = self.path.read_text().splitlines(keepends=True)[:keep_steps] \
                 if self.path.exists() else []
-            self.file = open(self.path, "w")
-            self.file.writelines(lines)
+            tmp = self.path.with_name(self.path.name + ".tmp")   # a kill keeps the old log
+            tmp.write_text("".join(lines))
+            os.replace(tmp, self.path)
+            self.file = open(self.path, "a")
 
     def add_step(self, stats) -> None:
         record = stats.as_dict()

@@ -11,6 +11,9 @@ from .dual_solver import contact_residuals
 from .solver import SolveResult, SolveStatus, free_flight
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
+# OSQP catches SIGINT during a solve (Python's handler never sees it) and returns this status;
+# the retry would clear it, so a Ctrl-C is passed on here as Python's KeyboardInterrupt
+_INTERRUPTED = int(osqp.SolverStatus.OSQP_SIGINT)
 _INFEASIBLE = {int(osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE),
                int(osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE)}
 _MAX_ITERATIONS = int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
@@ -48,6 +51,12 @@ class OSQPSolver:
                     max_iter=max_iter, polishing=s.polish, warm_starting=True,
                     check_termination=s.check_every)
 
+    def _solve(self):
+        result = self._solver.solve(raise_error=False)
+        if result.info.status_val == _INTERRUPTED:
+            raise KeyboardInterrupt
+        return result
+
     def solve(self, qp, warm_x: np.ndarray, warm_impulse: np.ndarray) -> SolveResult:
         if qp.n_rows == 0:
             return free_flight(qp)
@@ -63,14 +72,14 @@ class OSQPSolver:
         else:
             self._solver.update(q=qp.q, l=qp.lower, u=upper, Ax=qp.values)
         self._solver.warm_start(x=warm_x, y=-warm_impulse)
-        result = self._solver.solve(raise_error=False)
+        result = self._solve()
         iterations = result.info.iter
         if result.info.status_val != _SOLVED:
             # failure policy: retry once, longer, from the partial solution; report if still short
             self._solver.update_settings(
                 max_iter=self.settings.max_iterations * self.settings.retry_factor)
             self._solver.warm_start(x=result.x, y=result.y)
-            result = self._solver.solve(raise_error=False)
+            result = self._solve()
             iterations += result.info.iter
             self._solver.update_settings(max_iter=self.settings.max_iterations)
         code = int(result.info.status_val)

@@ -25,6 +25,26 @@ def sample_radii(size: dict, count: int, rng) -> np.ndarray:
     return np.clip(radii, size["min"] or 0.0, size["max"] or np.inf)
 
 
+def _check_inside_container(container: dict, positions, radii, key: str) -> None:
+    """A body that starts through a wall of the box would be thrown back in at the recovery
+    speed: refused (above an open top is fine: it falls in)."""
+    if container["kind"] != "box":
+        return
+    lower, upper = np.array(container["lower"]), np.array(container["upper"])
+    slack = 1e-9 * np.abs(upper - lower)
+    below = positions - radii[:, None] < lower - slack
+    above = positions + radii[:, None] > upper + slack
+    if container["open_top"]:
+        above[:, -1] = False
+    outside = np.flatnonzero(np.any(below | above, axis=1))
+    if outside.size:
+        k = int(outside[0])
+        where = "position" if len(positions) == 1 else "region"
+        raise ConfigError(f"{key}.{where}: body {k} of the group (centre "
+                          f"{positions[k].tolist()}, radius {radii[k]:g}) reaches outside the "
+                          f"container box {container['lower']} .. {container['upper']}")
+
+
 def build_scene(config: dict) -> Scene:
     dim = config["dim"]
     rng = np.random.default_rng(config["run"]["seed"])
@@ -62,6 +82,7 @@ def build_scene(config: dict) -> Scene:
                                                                                  placed_r))
             except ValueError as error:
                 raise ConfigError(f"{key}: {error}") from None
+        _check_inside_container(config["container"], positions, radii, key)
         velocity = None if group["velocity"] is None else np.array(group["velocity"])
         scene.add_bodies(positions, radii, velocity, material=group["material"])
         placed_x = np.vstack([placed_x, positions])
