@@ -1,7 +1,7 @@
 """Small scenes several test files build the same way."""
 import numpy as np
 
-from granular import Scene
+from granular import Scene, Simulation
 
 
 def sliding_on_floor(dim: int, mu: float, v0: float, r: float):
@@ -18,3 +18,32 @@ def sliding_on_floor(dim: int, mu: float, v0: float, r: float):
     scene.add_body(centre, radius=r, velocity=velocity)
     scene.add_plane(point=np.zeros(dim), normal=normal)
     return scene.build()
+
+
+def shaken_box_config(vtk: bool = False, **run) -> dict:
+    """A 2D config: a large disk and 30 small ones in a box shaken at Gamma = 2; 60 steps,
+    a frame every 5 steps, a checkpoint every 2 frames."""
+    return {
+        "dim": 2,
+        "materials": [{"name": "default", "friction": 0.4, "density": 1.0}],
+        "bodies": [{"kind": "single", "position": [0.5, 0.15], "radius": 0.15},
+                   {"kind": "lattice", "count": 30,
+                    "size": {"distribution": "uniform", "min": 0.04, "max": 0.05}}],
+        "container": {"kind": "box", "lower": [0, 0], "upper": [1, 2]},
+        "drive": {"kind": "sinusoidal", "gamma": 2.0, "frequency": 5.0},
+        "run": {"step_size": 0.005, "duration": 0.3, **run},
+        "output": {"frame_interval": 0.025, "checkpoint_frames": 2, "vtk": vtk,
+                   "plots": False},
+    }
+
+
+def interrupt_at(monkeypatch, step_count: int) -> None:
+    """Simulation.step raises KeyboardInterrupt (as Ctrl-C would) at that step."""
+    original = Simulation.step
+
+    def step(self):
+        if self.step_count == step_count:
+            raise KeyboardInterrupt
+        return original(self)
+
+    monkeypatch.setattr(Simulation, "step", step)

@@ -8,22 +8,11 @@ import pytest
 import yaml
 
 from granular import driver
-from granular.integrate import Simulation
+from scenes import interrupt_at, shaken_box_config
 
 
 def small_config(**run):
-    return {
-        "dim": 2,
-        "materials": [{"name": "default", "friction": 0.4, "density": 1.0}],
-        "bodies": [{"kind": "single", "position": [0.5, 0.15], "radius": 0.15},
-                   {"kind": "lattice", "count": 30,
-                    "size": {"distribution": "uniform", "min": 0.04, "max": 0.05}}],
-        "container": {"kind": "box", "lower": [0, 0], "upper": [1, 2]},
-        "drive": {"kind": "sinusoidal", "gamma": 2.0, "frequency": 5.0},
-        "run": {"step_size": 0.005, "duration": 0.3, **run},
-        "output": {"frame_interval": 0.025, "checkpoint_frames": 2, "vtk": False,
-                   "plots": False},
-    }
+    return shaken_box_config(**run)
 
 
 def test_run_directory_holds_the_contract(tmp_path):
@@ -54,17 +43,6 @@ def test_run_directory_holds_the_contract(tmp_path):
                 "wall_seconds"):
         assert key in record
     assert record["solver"] == "osqp" and record["t"] == pytest.approx(0.3)
-
-
-def interrupt_at(monkeypatch, step_count):
-    original = Simulation.step
-
-    def step(self):
-        if self.step_count == step_count:
-            raise KeyboardInterrupt
-        return original(self)
-
-    monkeypatch.setattr(Simulation, "step", step)
 
 
 def trajectories(out):

@@ -23,37 +23,16 @@ import yaml
 from granular import cli, driver
 from granular.config import ConfigError, load_config
 from granular.integrate import Simulation, SimulationError
-from granular.io.hdf5 import (TrajectoryDamaged, TrajectoryWriter, committed_frames,
+from granular.io.hdf5 import (TrajectoryWriter, committed_frames,
                               open_trajectory)
 from granular.io.vtk import VTKWriter
 from granular.scene.from_config import build_scene
 from postprocess.trajectory import load_trajectory
+from scenes import interrupt_at, shaken_box_config
 
 
 def small_config(**run):
-    return {
-        "dim": 2,
-        "materials": [{"name": "default", "friction": 0.4, "density": 1.0}],
-        "bodies": [{"kind": "single", "position": [0.5, 0.15], "radius": 0.15},
-                   {"kind": "lattice", "count": 30,
-                    "size": {"distribution": "uniform", "min": 0.04, "max": 0.05}}],
-        "container": {"kind": "box", "lower": [0, 0], "upper": [1, 2]},
-        "drive": {"kind": "sinusoidal", "gamma": 2.0, "frequency": 5.0},
-        "run": {"step_size": 0.005, "duration": 0.3, **run},
-        "output": {"frame_interval": 0.025, "checkpoint_frames": 2, "vtk": True,
-                   "plots": False},
-    }
-
-
-def interrupt_at(monkeypatch, step):
-    original = Simulation.step
-
-    def step_then_interrupt(self):
-        if self.step_count == step:
-            raise KeyboardInterrupt
-        return original(self)
-
-    monkeypatch.setattr(Simulation, "step", step_then_interrupt)
+    return shaken_box_config(vtk=True, **run)
 
 
 def interrupted_run(tmp_path, monkeypatch, step=33, **run):
