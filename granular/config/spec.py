@@ -5,8 +5,7 @@ from .schema import REQUIRED, Field, ListOf, Section
 SIZE = Section("size", "The size distribution of a body group (or give `radius` for equal bodies).", [
     Field("distribution", "choice", "how radii are drawn", "mono",
           choices=("mono", "bi", "uniform", "lognormal")),
-    Field("value", "float|null", "radius of every body (mono)", None, "m", minimum=0,
-          exclusive_minimum=True),
+    Field("value", "float|null", "radius of every body (mono)", None, "m", minimum=0),
     Field("small", "float|null", "small radius (bi)", None, "m", minimum=0,
           exclusive_minimum=True),
     Field("large", "float|null", "large radius (bi)", None, "m", minimum=0,
@@ -82,7 +81,7 @@ BODY_GROUP = Section("bodies", "", [
     Field("count", "int", "number of bodies (lattice, random, pour)", 1, minimum=1,
           maximum=100_000_000),
     Field("radius", "float|null", "radius of every body (shorthand for size: mono)", None, "m",
-          minimum=0, exclusive_minimum=True),
+          minimum=0),
     SIZE,
     REGION,
     Field("position", "vector|", "centre of a single body", None, "m"),
@@ -122,15 +121,23 @@ SETTLE = Section("settle", "A first phase with the drive off, for poured or loos
     Field("duration", "float", "length of the settling phase", 0.0, "s", minimum=0),
 ])
 
-SOLVER = Section("solver", "The QP solver of eq. (16).", [
-    Field("name", "choice", "osqp: OSQP on the polyhedral QP (eq. 16); dual: matrix-free "
-          "accelerated projected gradient on its dual (eq. 16 or 18, large scenes); clarabel: "
-          "interior point (eq. 16 or 18, the accuracy reference)", "osqp",
-          choices=("osqp", "dual", "clarabel", "gauss_seidel")),
-    Field("tolerance", "float", "absolute and relative tolerance", 1e-6, minimum=0,
-          exclusive_minimum=True),
-    Field("max_iterations", "int", "iteration limit (an unsolved step is retried with 10x, "
-          "which must fit OSQP's 32-bit count)", 20000, minimum=1, maximum=(2**31 - 1) // 10),
+SOLVER = Section("solver", "The QP solver of eq. (16) (docs/solvers.md). Each solver has its "
+                 "own tolerance, iteration limit and retry; null keeps the solver's own.", [
+    Field("name", "choice", "auto: chosen by dimension and cone (3D exact cone: gauss_seidel; "
+          "otherwise dual; qp/auto.py); gauss_seidel: projected Gauss-Seidel with exact "
+          "local solves (eq. 16 or 18); dual: matrix-free accelerated projected gradient on "
+          "the dual (eq. 16 or 18); osqp: OSQP on the polyhedral QP (eq. 16); clarabel: "
+          "interior point (eq. 16 or 18, the accuracy reference)", "auto",
+          choices=("auto", "gauss_seidel", "dual", "osqp", "clarabel")),
+    Field("tolerance", "float|null", "null: the solver's default. gauss_seidel: largest "
+          "contact-velocity change of the last sweep over the step's load speed (1e-2); dual: "
+          "relative natural-map residual (1e-6); osqp: eps_abs = eps_rel (1e-6); clarabel: "
+          "gap and feasibility (1e-8)", None, minimum=0, exclusive_minimum=True),
+    Field("max_iterations", "int|null", "null: the solver's default. A step short of the "
+          "tolerance is retried once, longer: gauss_seidel 300 sweeps, then 2 x 300 more; "
+          "dual 5000, then 5 x 5000 from its best iterate; osqp 20000, then 10 x 20000; "
+          "clarabel 200, then 5 x 200; at most (2^31 - 1) / 10, so that OSQP's 10x retry "
+          "fits its 32-bit count", None, minimum=1, maximum=(2**31 - 1) // 10),
     Field("fallback", "choice", "solver for a step still unsolved after the retry (its "
           "status in log.jsonl then reads `fallback clarabel: ...`); none: no fallback",
           "clarabel", choices=("clarabel", "none")),
@@ -153,7 +160,7 @@ RUN = Section("run", "Time stepping.", [
     Field("cone_facets", "int", "facets m of the polyhedral cone in 3D (2D is exact with 2)",
           8, minimum=3),
     Field("cone", "choice", "friction cone: polyhedral (eq. 16, cone_facets rows) or exact "
-          "(the circular cone of eq. 18; needs solver dual or clarabel)", "polyhedral",
+          "(the circular cone of eq. 18; any solver but osqp)", "polyhedral",
           choices=("polyhedral", "exact")),
     Field("on_unsolved", "choice", "a step the solver does not solve: warn and go on, or stop",
           "warn", choices=("warn", "raise")),
@@ -187,8 +194,7 @@ PAPER = Section("paper", "Instead of `bodies`: one of the paper's planar example
 ])
 
 ROOT = Section("", "", [
-    Field("name", "str", "run name, 1 to 100 letters, digits, - and _ (it names the run "
-          "directory; default: the config file's name, other characters as _)", None),
+    Field("name", "str", "run name (default: the config file's name)", None),
     Field("dim", "choice", "2 (disks, 3 DOF each) or 3 (spheres, 6 DOF each)", choices=(2, 3)),
     Field("gravity", "vector|", "gravity vector; default -9.81 along the last (vertical) axis",
           None, "m/s^2"),

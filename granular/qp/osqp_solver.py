@@ -1,6 +1,10 @@
 """OSQP on the mass-scaled QP of eq. (16), reused across steps and warm-started."""
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import os
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +32,27 @@ class OSQPSettings:
     check_every: int = 5         # iterations between termination checks (warm starts stop early)
 
 
+_LIBC = ctypes.CDLL(None)
+
+
+@contextlib.contextmanager
+def _c_stdout_silenced():
+    """OSQP's C code prints "Polishing not needed - no active set detected at optimal point"
+    whatever `verbose` says (when no row is active at the solution): point the process's
+    stdout at /dev/null around the solve, flushing C's buffer before it is put back."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    sink = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(sink, 1)
+        yield
+    finally:
+        _LIBC.fflush(None)
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(sink)
+
+
 class OSQPSolver:
     """Keeps one OSQP object while the QP's sparsity pattern stays the same (values and bounds
     are updated in place); rebuilds it when the contact set changes."""
@@ -52,7 +77,8 @@ class OSQPSolver:
                     check_termination=s.check_every)
 
     def _solve(self):
-        result = self._solver.solve(raise_error=False)
+        with _c_stdout_silenced():
+            result = self._solver.solve(raise_error=False)
         if result.info.status_val == _INTERRUPTED:
             raise KeyboardInterrupt
         return result
