@@ -5,7 +5,8 @@ from .schema import REQUIRED, Field, ListOf, Section
 SIZE = Section("size", "The size distribution of a body group (or give `radius` for equal bodies).", [
     Field("distribution", "choice", "how radii are drawn", "mono",
           choices=("mono", "bi", "uniform", "lognormal")),
-    Field("value", "float|null", "radius of every body (mono)", None, "m", minimum=0),
+    Field("value", "float|null", "radius of every body (mono)", None, "m", minimum=0,
+          exclusive_minimum=True),
     Field("small", "float|null", "small radius (bi)", None, "m", minimum=0,
           exclusive_minimum=True),
     Field("large", "float|null", "large radius (bi)", None, "m", minimum=0,
@@ -81,7 +82,7 @@ BODY_GROUP = Section("bodies", "", [
     Field("count", "int", "number of bodies (lattice, random, pour)", 1, minimum=1,
           maximum=100_000_000),
     Field("radius", "float|null", "radius of every body (shorthand for size: mono)", None, "m",
-          minimum=0),
+          minimum=0, exclusive_minimum=True),
     SIZE,
     REGION,
     Field("position", "vector|", "centre of a single body", None, "m"),
@@ -194,7 +195,8 @@ PAPER = Section("paper", "Instead of `bodies`: one of the paper's planar example
 ])
 
 ROOT = Section("", "", [
-    Field("name", "str", "run name (default: the config file's name)", None),
+    Field("name", "str", "run name, 1 to 100 letters, digits, - and _ (it names the run "
+          "directory; default: the config file's name, other characters as _)", None),
     Field("dim", "choice", "2 (disks, 3 DOF each) or 3 (spheres, 6 DOF each)", choices=(2, 3)),
     Field("gravity", "vector|", "gravity vector; default -9.81 along the last (vertical) axis",
           None, "m/s^2"),
