@@ -15,6 +15,11 @@ The hooks, in the order a step calls them (docs/design.md, "the flow of a step")
   rows()                                      the row family of the QP (rolling resistance);
                                               asked once, when the stepper is built
   bounds(ctx, qp, contacts, v_free)           bounds after assembly (restitution)
+  after_solve(ctx, qp, result, solve) -> result
+                                              may solve again with `solve` (the step's
+                                              solver, fallback included) and returns the
+                                              step's result (restitution's expansion and
+                                              correction stages)
   after_step(ctx, result)                     the solved step (its SolveResult), before the
                                               next one
 """
@@ -24,7 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-HOOKS = ("extra_contacts", "body_forces", "contact_forces", "rows", "bounds", "after_step")
+HOOKS = ("extra_contacts", "body_forces", "contact_forces", "rows", "bounds", "after_solve",
+         "after_step")
 
 
 @dataclass
@@ -65,6 +71,9 @@ class Effect:
 
     def bounds(self, ctx: StepContext, qp, contacts, v_free: np.ndarray) -> None:
         pass
+
+    def after_solve(self, ctx: StepContext, qp, result, solve):
+        return result
 
     def after_step(self, ctx: StepContext, result) -> None:
         pass

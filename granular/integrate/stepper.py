@@ -9,6 +9,7 @@ import numpy as np
 
 from ..contact import ContactFinder, match_previous
 from ..effects import HOOKS, StepContext, effects_for
+from ..effects.coulomb import CoulombFixedPoint
 from ..model import SPEED_LIMIT
 from ..neighbor import CellList
 from ..qp import QPAssembler, OSQPSolver
@@ -98,6 +99,10 @@ class Simulation:
                 from ..qp import ClarabelSolver
                 fallback = ClarabelSolver()
         self.fallback_solver = fallback
+        if settings.friction_model == "coulomb":
+            self.solver = CoulombFixedPoint(self.solver)
+            if fallback is not None:
+                self.fallback_solver = CoulombFixedPoint(fallback)
         self.fallbacks = 0  # steps the fallback solver had to solve
         self.cell_list = CellList(model.radius, model.dim)
         self.contact_finder = ContactFinder(model.dim, capacity=max(64, 4 * model.body_count))
@@ -183,6 +188,8 @@ class Simulation:
         qp, warm_impulse = self._assemble(ctx, contacts, free_momentum, previous_index, same)
         t2 = time.perf_counter()
         result = self._solve(qp, self.sqrt_mass * v, warm_impulse)
+        for effect in self._hooks["after_solve"]:
+            result = effect.after_solve(ctx, qp, result, self._solve)
         v_new = result.x / self.sqrt_mass
         self._apply_failure_policy(result, v_new, contacts)
         self._check_bounded(v_new, result.impulse)
