@@ -5,7 +5,8 @@ from .schema import REQUIRED, Field, ListOf, Section
 SIZE = Section("size", "The size distribution of a body group (or give `radius` for equal bodies).", [
     Field("distribution", "choice", "how radii are drawn", "mono",
           choices=("mono", "bi", "uniform", "lognormal")),
-    Field("value", "float|null", "radius of every body (mono)", None, "m", minimum=0),
+    Field("value", "float|null", "radius of every body (mono)", None, "m", minimum=0,
+          exclusive_minimum=True),
     Field("small", "float|null", "small radius (bi)", None, "m", minimum=0,
           exclusive_minimum=True),
     Field("large", "float|null", "large radius (bi)", None, "m", minimum=0,
@@ -82,7 +83,7 @@ BODY_GROUP = Section("bodies", "", [
     Field("count", "int", "number of bodies (lattice, random, pour)", 1, minimum=1,
           maximum=100_000_000),
     Field("radius", "float|null", "radius of every body (shorthand for size: mono)", None, "m",
-          minimum=0),
+          minimum=0, exclusive_minimum=True),
     SIZE,
     REGION,
     Field("position", "vector|", "centre of a single body", None, "m"),
@@ -141,7 +142,8 @@ SOLVER = Section("solver", "The QP solver of eq. (16) (docs/solvers.md). Each so
           "tolerance is retried once, longer: gauss_seidel 300 sweeps, then 2 x 300 more; "
           "dual 5000, then 5 x 5000 from its best iterate; osqp 20000, then 10 x 20000; "
           "clarabel 200, then 5 x 200; interior_point 50, then 4 x 50 (or until no 10% gain in "
-          "10)", None, minimum=1),
+          "10); at most (2^31 - 1) / 10, so that OSQP's 10x retry fits its 32-bit count", None,
+          minimum=1, maximum=(2**31 - 1) // 10),
     Field("fallback", "choice", "solver for a step still unsolved after the retry (its "
           "status in log.jsonl then reads `fallback clarabel: ...`); none: no fallback",
           "clarabel", choices=("clarabel", "none")),
@@ -203,7 +205,8 @@ PAPER = Section("paper", "Instead of `bodies`: one of the paper's planar example
 ])
 
 ROOT = Section("", "", [
-    Field("name", "str", "run name (default: the config file's name)", None),
+    Field("name", "str", "run name, 1 to 100 letters, digits, - and _ (it names the run "
+          "directory; default: the config file's name, other characters as _)", None),
     Field("dim", "choice", "2 (disks, 3 DOF each) or 3 (spheres, 6 DOF each)", choices=(2, 3)),
     Field("gravity", "vector|", "gravity vector; default -9.81 along the last (vertical) axis",
           None, "m/s^2"),
