@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import granular.effects._kernels as effect_kernels
+from granular.qp._kernels import POLYHEDRAL, EXACT, ROLLING
 from granular.integrate import Simulation
 from granular.qp import QPAssembler
 from granular.scene import Scene
@@ -441,17 +442,21 @@ def test_config_materials_reach_the_model():
 
 # ---- cost: an effect that is off costs nothing -----------------------------------------------
 class Calls:
-    """Counts the calls of every kernel of granular.effects._kernels and of the plain
-    assembly kernels, through monkeypatched wrappers."""
+    """Counts the calls of every kernel of granular.effects._kernels and of the assembly
+    kernels, through monkeypatched wrappers; `written[family]` counts the row writer's calls
+    by row family (qp/_kernels.py)."""
+
+    ASSEMBLY = ("layout", "write_rows")
 
     def __init__(self, monkeypatch):
         import granular.qp._kernels as qp_kernels
         self.count = {}
+        self.written = {qp_kernels.POLYHEDRAL: 0, qp_kernels.EXACT: 0, qp_kernels.ROLLING: 0}
         for module, names in ((effect_kernels, [n for n in dir(effect_kernels)
                                                 if callable(getattr(effect_kernels, n))
                                                 and hasattr(getattr(effect_kernels, n),
                                                             "py_func")]),
-                              (qp_kernels, ["fill_csc", "count_rows", "column_layout"])):
+                              (qp_kernels, self.ASSEMBLY)):
             for name in names:
                 self._wrap(monkeypatch, module, name)
 
@@ -461,12 +466,13 @@ class Calls:
 
         def wrapper(*args, **kwargs):
             self.count[name] += 1
+            if name == "write_rows":
+                self.written[args[0]] += 1
             return original(*args, **kwargs)
         monkeypatch.setattr(module, name, wrapper)
 
     def effect_calls(self):
-        return {k: v for k, v in self.count.items()
-                if k not in ("fill_csc", "count_rows", "column_layout") and v}
+        return {k: v for k, v in self.count.items() if k not in self.ASSEMBLY and v}
 
 
 def run_pile(effect, steps=3, dim=2, n=60):
@@ -496,7 +502,7 @@ def test_a_scene_without_the_new_effects_builds_the_plain_qp(monkeypatch):
     assert type(sim.assembler) is QPAssembler
     assert [hook for hook, effects in sim._hooks.items() if effects] == ["body_forces"]
     assert calls.effect_calls() == {}
-    assert calls.count["fill_csc"] == 3
+    assert calls.written == {POLYHEDRAL: 3, EXACT: 0, ROLLING: 0}
     stats = sim.history[-1]
     assert (stats.rows, stats.nnz) == plain_rows(sim)
     facets = sim.cone_facets
@@ -509,18 +515,18 @@ def test_a_scene_without_the_new_effects_builds_the_plain_qp(monkeypatch):
     ("drag", set(), True),
     ("drum", {"cylinder_contacts"}, True),
     ("piston", set(), True),
-    ("rolling", {"pair_values", "count_rows_rolling", "fill_csc_rolling"}, False),
+    ("rolling", {"pair_values"}, False),
 ])
 def test_each_effect_runs_only_its_own_kernels(monkeypatch, effect, kernels, same_rows):
     calls = Calls(monkeypatch)
     sim = run_pile(effect)
     assert set(calls.effect_calls()) == kernels
     stats = sim.history[-1]
-    if same_rows:      # no rows of its own: the plain QP's rows, the plain kernels
-        assert calls.count["fill_csc"] == 3
+    if same_rows:      # no rows of its own: the plain QP's rows, the plain row family
+        assert calls.written == {POLYHEDRAL: 3, EXACT: 0, ROLLING: 0}
         assert (stats.rows, stats.nnz) == plain_rows(sim)
-    else:              # rolling: (facets x 2) rows per contact in 2D, its own fill kernel
-        assert calls.count["fill_csc"] == 0
+    else:              # rolling: (facets x 2) rows per contact in 2D, its own row family
+        assert calls.written == {POLYHEDRAL: 0, EXACT: 0, ROLLING: 3}
         assert stats.rows == sum(2 * (2 if mu > 0 else 1) for mu in sim.contacts.mu)
     # and the same effect with a zero coefficient is not there at all
     off = run_pile(None)

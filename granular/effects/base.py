@@ -12,8 +12,9 @@ The hooks, in the order a step calls them (docs/design.md, "the flow of a step")
   body_forces(ctx, force)                     body forces into the generalized force f of
                                               eq. (17) (gravity first, then drag, which sees it)
   contact_forces(ctx, contacts, force)        forces of this step's contacts (cohesion)
-  rows()                                      the row family of the QP (rolling resistance);
-                                              asked once, when the stepper is built
+  rows()                                      the row family of the QP (qp/_kernels.py;
+                                              rolling resistance), asked once, when the
+                                              stepper is built; at most one effect has one
   bounds(ctx, qp, contacts, v_free)           bounds after assembly (restitution)
   after_step(ctx, result)                     the solved step (its SolveResult), before the
                                               next one

@@ -103,12 +103,13 @@ class Simulation:
         # each hook is called only on the effects that override it (effects/base.py)
         self._hooks = {hook: [e for e in self.effects.values() if type(e).overrides(hook)]
                        for hook in HOOKS}
-        assemblers = [e.rows() for e in self._hooks["rows"]]
-        if len(assemblers) > 1:
+        families = [e.rows() for e in self._hooks["rows"]]
+        if len(families) > 1:
             raise ValueError(f"effects {[e.name for e in self._hooks['rows']]} each bring "
                              f"their own rows; at most one can")
-        self.assembler = assemblers[0] if assemblers else QPAssembler(
-            model, self.cone_facets, settings.cone, settings.max_recovery_speed)
+        self.assembler = QPAssembler(model, self.cone_facets, settings.cone,
+                                     settings.max_recovery_speed,
+                                     rows=families[0] if families else None)
         self.sqrt_mass = self.assembler.sqrt_mass
         self.mass_diagonal = self.sqrt_mass**2
         self._force = np.zeros(self.assembler.n_vars)

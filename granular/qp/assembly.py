@@ -60,24 +60,52 @@ def sliding_facets(model, cone_facets: int) -> int:
     return int(cone_facets)
 
 
+class PolyhedralRows:
+    """The row family of eq. (16): `facets` rows per frictional contact, one otherwise."""
+
+    family = _kernels.POLYHEDRAL
+    rolling_facets = 1
+    _no_mu_r = np.zeros(0)
+    _no_spin = np.zeros((0, 3))
+
+    def __init__(self, facets: int):
+        self.facets = int(facets)
+
+    def contact_data(self, contacts, wall_count: int):
+        """Per-step data of the family beyond the contact set: (mu_r per contact, the spin of
+        each wall row (W', 3)); unused by this family."""
+        return self._no_mu_r, self._no_spin
+
+
+class ExactRows(PolyhedralRows):
+    """The row family of eq. (18): [n; t1; t2] ([n; t] in 2D) per frictional contact."""
+
+    family = _kernels.EXACT
+
+
 class QPAssembler:
-    """Owns the CSR/CSC buffers; `assemble` fills them for this step's contacts."""
+    """Owns the CSC buffers; `assemble` fills them for this step's contacts."""
 
     def __init__(self, model, cone_facets: int, cone: str = "polyhedral",
-                 max_recovery_speed: float | None = None):
-        """cone_facets: rows of a frictional contact (the friction effect's m);
+                 max_recovery_speed: float | None = None, rows=None):
+        """cone_facets: rows of a frictional contact (qp.assembly.sliding_facets);
         cone = "exact": the circular cone of eq. (18) instead, rows [n; t1; t2] (2D [n; t]);
         max_recovery_speed: cap on the -Phi/h term of penetrating contacts (None: eq. 16 as
-        is; see qp/_kernels.py)."""
+        is; see qp/_kernels.py); rows: a row family of an effect (effects/rolling.py), which
+        replaces the cone's."""
         if cone not in CONES:
             raise ValueError(f"cone must be one of {CONES}, got {cone!r}")
         self.dim = model.dim
         self.cone = cone
         self.max_recovery_speed = np.inf if max_recovery_speed is None \
             else float(max_recovery_speed)
-        self.facets = int(cone_facets) if cone == "polyhedral" else model.dim
+        if rows is None:
+            rows = PolyhedralRows(cone_facets) if cone == "polyhedral" else ExactRows(model.dim)
+        self.rows = rows
+        self.facets = rows.facets
         self.radius = model.radius
         self.n_bodies = model.body_count
+        self.wall_count = model.walls.count
         mass_diag = model.mass_diagonal()
         self.sqrt_mass = np.sqrt(mass_diag)
         self.inv_sqrt_mass = 1.0 / self.sqrt_mass
@@ -96,6 +124,7 @@ class QPAssembler:
         if contacts > self._contacts_capacity:
             self._contacts_capacity = 2 * contacts
             self.row_start = np.zeros(self._contacts_capacity + 1, np.int64)
+            self.angular = np.zeros(self._contacts_capacity, np.bool_)
             self.offset_a = np.zeros((self._contacts_capacity, 2), np.int64)
             self.offset_b = np.zeros((self._contacts_capacity, 2), np.int64)
         if rows > self._rows_capacity:
@@ -114,31 +143,25 @@ class QPAssembler:
         only values and bounds are written."""
         c = contacts.count
         self._grow(c, 0, 0)
+        rows = self.rows
+        mu_r, wall_spin = rows.contact_data(contacts, wall_velocity.shape[0])
         row_start = self.row_start[: c + 1]
         # a pattern can only be reused once one was written (not so after a resume)
         same_pattern = same_pattern and self.pattern_writes > 0
         if not same_pattern:
-            _kernels.count_rows(contacts.mu, self.facets, row_start)
-            self._grow(c, int(row_start[c]), 0)
-            _kernels.column_layout(contacts.body_a, contacts.body_b, contacts.mu, row_start,
-                                   self.n_bodies, self.dim, self.offset_a, self.offset_b,
-                                   self.col_ptr, self.linear_count, self.angular_count)
-            self._grow(c, 0, int(self.col_ptr[-1]))
+            _kernels.layout(rows.family, contacts.body_a, contacts.body_b, contacts.mu, mu_r,
+                            self.facets, rows.rolling_facets, self.n_bodies, self.dim,
+                            row_start, self.angular, self.offset_a, self.offset_b,
+                            self.col_ptr, self.linear_count, self.angular_count)
+            self._grow(c, int(row_start[c]), int(self.col_ptr[-1]))
             self.pattern_writes += 1
         n_rows, nnz = int(row_start[c]), int(self.col_ptr[-1])
-        if self.cone == "polyhedral":
-            _kernels.fill_csc(contacts.body_a, contacts.body_b, contacts.wall, contacts.gap,
-                              contacts.normal, contacts.mu, self.radius, h, self.facets,
-                              wall_velocity, self.inv_sqrt_mass, row_start, self.offset_a,
-                              self.offset_b, self.col_ptr, not same_pattern, self.row_index,
-                              self.values, self.lower, self.max_recovery_speed)
-        else:
-            _kernels.fill_csc_exact(contacts.body_a, contacts.body_b, contacts.wall,
-                                    contacts.gap, contacts.normal, contacts.mu, self.radius, h,
-                                    wall_velocity, self.inv_sqrt_mass, row_start,
-                                    self.offset_a, self.offset_b, self.col_ptr,
-                                    not same_pattern, self.row_index, self.values, self.lower,
-                                    self.max_recovery_speed)
+        _kernels.write_rows(rows.family, contacts.body_a, contacts.body_b, contacts.wall,
+                            contacts.gap, contacts.normal, contacts.mu, mu_r, self.radius, h,
+                            self.facets, rows.rolling_facets, wall_velocity, wall_spin,
+                            self.inv_sqrt_mass, row_start, self.angular, self.offset_a,
+                            self.offset_b, self.col_ptr, not same_pattern, self.row_index,
+                            self.values, self.lower, self.max_recovery_speed)
         np.multiply(free_momentum, -self.inv_sqrt_mass, out=self.q)
         return ContactQP(self.n_vars, n_rows, self.col_ptr, self.row_index[:nnz],
                          self.values[:nnz], self.q, self.lower[:n_rows], row_start,
