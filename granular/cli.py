@@ -1,11 +1,14 @@
 """Command line. Each command group lives in the module that owns it and adds itself here
-through a `register(subparsers)` function; this file only wires them together."""
+through a `register(subparsers)` function; this file only wires them together, and it is the
+one place that wires the runs to their pictures (postprocess): granular itself never imports
+postprocess."""
 from __future__ import annotations
 
 import argparse
 import sys
 
 from . import bench, config, driver, paper, peers, postprocess_cli
+from .errors import UserError
 from .parallel import sweep
 
 # modules with a `register(subparsers)`: top-level commands
@@ -14,12 +17,24 @@ COMMAND_MODULES = [driver, config, paper, postprocess_cli, sweep, peers]
 BENCH_MODULES = [bench]
 
 
-class UserError(Exception):
-    """A mistake in what the user asked for: printed as one line, no traceback, exit 2."""
+class Pictures:
+    """What the commands draw their pictures with (postprocess), handed to every command as
+    args.pictures."""
+
+    @staticmethod
+    def run(out):
+        from postprocess import plot_summary
+        return plot_summary(out)
+
+    @staticmethod
+    def comparison(runs, out, config):
+        from postprocess.plots import plot_comparison
+        return plot_comparison(runs, out, config)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="granular", description=__doc__)
+    parser.set_defaults(pictures=Pictures)
     sub = parser.add_subparsers(dest="command", required=True)
     for module in COMMAND_MODULES:
         module.register(sub)

@@ -1,5 +1,6 @@
-"""`granular run` and `granular resume`: a config becomes a run directory (DESIGN.md):
-config.yaml (resolved), trajectory.h5, vtk/frames.pvd + frames, log.jsonl, checkpoint.npz.
+"""`granular run` and `granular resume`: a config becomes a run directory (docs/design.md,
+"Contracts"): config.yaml (resolved), trajectory.h5, vtk/frames.pvd + frames, log.jsonl,
+checkpoint.npz; `granular run` adds plots/ (drawn by postprocess, wired in by the CLI).
 
 Outputs are flushed at every frame; a checkpoint is written every `output.checkpoint_frames`
 frames, at the end, on Ctrl-C and when a step fails, so nothing a run wrote is lost."""
@@ -222,11 +223,6 @@ def _advance(config, out: Path, sim: Simulation, resume, quiet: bool) -> Path:
             except OSError:
                 if not write_failed:
                     raise
-    if output["plots"]:
-        from postprocess import plot_summary
-        pictures = plot_summary(out)
-        if not quiet:
-            print(f"pictures: {', '.join(str(p) for p in pictures)}", file=sys.stderr)
     return out
 
 
@@ -237,8 +233,20 @@ def register(sub) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. --set run.step_size=0.05 (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=lambda args: print(run(args.config, args.out, args.set, args.quiet)))
+    p.set_defaults(func=lambda args: _finish(args, run(args.config, args.out, args.set,
+                                                        args.quiet)))
     p = sub.add_parser("resume", help="continue a run from its checkpoint")
     p.add_argument("directory", help="the run directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=lambda args: print(resume(args.directory, args.quiet)))
+    p.set_defaults(func=lambda args: _finish(args, resume(args.directory, args.quiet)))
+
+
+def _finish(args, out: Path) -> None:
+    """A finished run: its pictures (output.plots; drawn by what the CLI passes in), then its
+    directory on stdout."""
+    config = yaml.safe_load((out / "config.yaml").read_text())
+    if config["output"]["plots"] and config["paper"]["example"] == "none":
+        pictures = args.pictures.run(out)
+        if not args.quiet:
+            print(f"pictures: {', '.join(str(p) for p in pictures)}", file=sys.stderr)
+    print(out)

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .errors import UserError
+
 
 def _run_dir(text: str) -> Path:
-    from .cli import UserError
-
     path = Path(text)
     if not (path / "trajectory.h5").exists() and not (path.is_file() and path.suffix == ".h5"):
         raise UserError(f"{text}: not a run directory (no trajectory.h5 in it)")

@@ -14,7 +14,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .observables import floor_height, intruder_index, size_classes
+from granular.observables import floor_height, intruder_index, size_classes
 from .trajectory import Trajectory
 
 SMALL_COLOR = "#3b75af"

@@ -1,11 +1,12 @@
-"""matplotlib PNG plots of a run directory: `plot_summary(run_dir)`."""
+"""matplotlib PNG plots of a run directory (`plot_summary(run_dir)`) and of a peer comparison
+(`plot_comparison`)."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 
-from . import observables as obs
+from granular import observables as obs
 from .draw import SceneBuilder, draw_matplotlib
 from .trajectory import Trajectory, load_trajectory
 
@@ -188,3 +189,54 @@ def plot_summary(run_dir, out_dir=None, quantile: float = 0.9) -> list[Path]:
                plot_snapshots(trajectory, out / "snapshots.png"),
                plot_steps(trajectory, out / "steps.png")]
     return [p for p in written if p is not None]
+
+
+def plot_comparison(runs, out: Path, config: dict) -> list[Path]:
+    """PNG plots of granular and the peers side by side (granular compare): kinetic energy,
+    ball height or intruder height, bed height and packing fraction over time."""
+    from granular.peers.compare import settled_time
+
+    plt = _pyplot()
+    trajectories = [(r.code, load_trajectory(r.trajectory)) for r in runs]
+    series = {}
+    for code, t in trajectories:
+        s = {}
+        translational, rotational = obs.kinetic_energy(t)
+        s["kinetic_energy"] = translational + rotational
+        if t.body_count == 1:
+            s["ball_height"] = obs.heights(t)[:, 0]
+        else:
+            nut = obs.intruder_index(t)
+            has_intruder = t.radius[nut] > 1.2 * np.median(t.radius)
+            if has_intruder:
+                s["intruder_height"] = obs.intruder_height(t, nut)
+            s["bed_height"] = obs.bed_height(t, exclude=nut if has_intruder else None)
+            s["packing_fraction"] = obs.packing_fraction_series(t)
+        series[code] = (t.time, s)
+    labels = dict(kinetic_energy="kinetic energy [J]", ball_height="ball centre height [m]",
+                  intruder_height="intruder centre height above floor [m]",
+                  bed_height="bed height (90% of centres) [m]",
+                  packing_fraction="packing fraction below the bed height")
+    paths = []
+    for name, label in labels.items():
+        if not any(name in s for _, s in series.values()):
+            continue
+        fig, ax = plt.subplots(figsize=(7, 4.2))
+        for code, (time_, s) in series.items():
+            if name in s:
+                ax.plot(time_, s[name], label=code, linewidth=1.4)
+        if name == "kinetic_energy":
+            ax.set_yscale("symlog", linthresh=1e-9)
+        settled = settled_time(config)
+        ax.axvline(settled, color="k", linestyle=":", linewidth=1, label="settled from")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(label)
+        ax.set_title(f"{config['name']}: {label.split(' [')[0]}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        path = Path(out) / f"{name}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths

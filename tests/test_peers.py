@@ -13,8 +13,9 @@ from granular.peers import compare as cmp
 from granular.peers import liggghts, yade
 from granular.peers.contact import peer_time_step, rayleigh_time
 from granular.peers.scene import peer_scene
-from postprocess import observables as obs
-from postprocess.trajectory import load_trajectory
+from granular import observables as obs
+from granular.io.hdf5 import read_trajectory as load_trajectory
+from postprocess.plots import plot_comparison
 
 SOFT = dict(name="default", friction=0.3, density=2500.0, youngs_modulus=5.0e6,
             poisson_ratio=0.22, restitution=0.5)
@@ -182,7 +183,8 @@ def settle_report(tmp_path_factory):
     for name in PEERS:
         need(name)
     out = tmp_path_factory.mktemp("compare")
-    return cmp.compare(settle_config(), list(PEERS), out, timeout=300, log=lambda _: None)
+    return cmp.compare(settle_config(), list(PEERS), out, timeout=300, log=lambda _: None,
+                       plot=plot_comparison)
 
 
 def test_settled_packing_fractions_agree_within_two_hundredths(settle_report):

@@ -8,6 +8,15 @@ import numpy as np
 from . import _kernels
 
 
+def cylinder_keys(body_count: int, wall_count: int, cylinder_count: int, body, cylinder):
+    """Persistent ids of contacts with cylindrical walls (effects/drum.py). The contact
+    package owns the encoding: the contact kernel gives a pair the key a (N + W) + b and body
+    a on plane w the key a (N + W) + N + w; body a on cylinder z gets N (N + W) + a Z + z,
+    after every pair and plane key, so a contact set with them appended stays sorted and
+    identifies each contact from step to step (warm starts)."""
+    return body_count * (body_count + wall_count) + body * cylinder_count + cylinder
+
+
 @dataclass
 class ContactSet:
     """Views of the active contacts, sorted by persistent key."""
@@ -15,7 +24,7 @@ class ContactSet:
     body_a: np.ndarray
     body_b: np.ndarray      # -1 for a wall contact
     wall: np.ndarray        # -1 for a body pair
-    key: np.ndarray         # persistent id: a * (N + W) + (b or N + wall)
+    key: np.ndarray         # persistent id (cylinder_keys says how it is made)
     gap: np.ndarray         # Phi
     normal: np.ndarray      # (C, dim), from the second body/wall to the first
     mu: np.ndarray          # friction coefficient of the pair

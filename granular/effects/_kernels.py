@@ -85,14 +85,14 @@ def cohesion_forces(body_a, body_b, gap, normal, radius, cohesion, cohesion_rang
 
 @njit(cache=True)
 def cylinder_contacts(position, radius, eps, center, axis, cyl_radius, omega, body_a, gap,
-                      normal, key_part, wall_velocity, wall_angular):
+                      normal, cylinder, wall_velocity, wall_angular):
     """Contacts of bodies with cylindrical walls whose inside is the domain (2D: circles).
 
     With d = (x_a - c) less its axial part and rho = |d|: Phi = R - rho - r_a, n = -d / rho
     (towards the axis, into the domain). The wall point at the contact, p = c + R d / rho,
     moves at omega axis x (p - c) (2D: omega (-d_y, d_x) R / rho): a velocity per contact, so
     each contact gets its own row of wall_velocity. wall_angular holds the wall's angular
-    velocity per contact (for rolling rows). key_part[c] = a * Z + z. Returns the count
+    velocity per contact (for rolling rows). cylinder[c] = z. Returns the count
     (> capacity: grow and call again)."""
     n, dim = position.shape
     z_count = cyl_radius.shape[0]
@@ -116,7 +116,7 @@ def cylinder_contacts(position, radius, eps, center, axis, cyl_radius, omega, bo
             if count < capacity:
                 body_a[count] = a
                 gap[count] = phi
-                key_part[count] = a * z_count + z
+                cylinder[count] = z
                 scale = cyl_radius[z] / rho
                 for k in range(dim):
                     normal[count, k] = -dvec[k] / rho

@@ -5,15 +5,15 @@ A point p of a drum moves at omega x (p - c), so the wall velocity that enters t
 eq. (16) (-Phi/h + u . v_wall) differs from contact to contact. The plane path stays as it
 is: each drum contact gets its own row of the wall-velocity table, after the planes' rows
 (its `wall` index is W + its position among this step's drum contacts), and the contact set
-grows by the drum contacts (keys N (N + W) + a Z + z, after every pair and plane key, so the
-set stays sorted and warm starts carry over). The gap R - |d| - r_a is that of the
+grows by the drum contacts (keys from contact.cylinder_keys, after every pair and plane key,
+so the set stays sorted and warm starts carry over). The gap R - |d| - r_a is that of the
 cylinder's inside, so its linearization in eq. (16) is exact only to first order in the
 motion (the wall curves towards the body: the next step's gap is never smaller than the
 linearized one). Scenes without a cylinder do not have this effect.
 """
 import numpy as np
 
-from ..contact import ContactSet
+from ..contact import ContactSet, cylinder_keys
 from . import _kernels
 from .base import Effect
 
@@ -36,7 +36,7 @@ class RotatingDrums(Effect):
         self._body = np.empty(capacity, np.int64)
         self._gap = np.empty(capacity)
         self._normal = np.empty((capacity, dim))
-        self._key = np.empty(capacity, np.int64)
+        self._cylinder = np.empty(capacity, np.int64)
         self._velocity = np.zeros((capacity, dim))
         self._angular = np.zeros((capacity, 3))
 
@@ -52,7 +52,7 @@ class RotatingDrums(Effect):
         while True:
             count = _kernels.cylinder_contacts(position, model.radius, epsilon, cyl.center,
                                                cyl.axis, cyl.radius, self.omega(ctx.t), self._body,
-                                               self._gap, self._normal, self._key,
+                                               self._gap, self._normal, self._cylinder,
                                                self._velocity, self._angular)
             if count <= self.capacity:
                 break
@@ -60,7 +60,7 @@ class RotatingDrums(Effect):
         n, w = model.body_count, model.walls.count
         rot = 1 if model.dim == 2 else 3
         body = self._body[:count]
-        cylinder = self._key[:count] % cyl.count
+        cylinder = self._cylinder[:count]
         walls = w + np.arange(count)
         wall_material = np.concatenate([model.walls.material, cyl.material[cylinder]])
         wall_angular = np.zeros((w + count, rot))
@@ -69,7 +69,7 @@ class RotatingDrums(Effect):
             np.concatenate([contacts.body_a, body]),
             np.concatenate([contacts.body_b, np.full(count, -1, np.int64)]),
             np.concatenate([contacts.wall, walls]),
-            np.concatenate([contacts.key, n * (n + w) + self._key[:count]]),
+            np.concatenate([contacts.key, cylinder_keys(n, w, cyl.count, body, cylinder)]),
             np.concatenate([contacts.gap, self._gap[:count]]),
             np.concatenate([contacts.normal, self._normal[:count]]),
             np.concatenate([contacts.mu, model.friction[model.material[body],

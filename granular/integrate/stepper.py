@@ -11,9 +11,8 @@ from ..contact import ContactFinder, match_previous
 from ..effects import HOOKS, StepContext, effects_for
 from ..neighbor import CellList
 from ..qp import QPAssembler, OSQPSolver
-from ..qp.assembly import sliding_facets
+from ..qp.assembly import sliding_facets, warm_start_impulses
 from ..qp.solver import Solver, SolveStatus
-from ..qp._kernels import map_multipliers
 from . import _kernels
 from .settings import StepSettings
 
@@ -251,10 +250,8 @@ class Simulation:
                                      ctx.wall_velocity, same_pattern)
         for effect in self._hooks["bounds"]:
             effect.bounds(ctx, qp, contacts, free_momentum / self.mass_diagonal)
-        warm_impulse = np.empty(qp.n_rows)
-        map_multipliers(previous_index, self._previous_row_start, self._previous_impulse,
-                        qp.row_start, warm_impulse)
-        return qp, warm_impulse
+        return qp, warm_start_impulses(previous_index, self._previous_row_start,
+                                       self._previous_impulse, qp.row_start)
 
     def _solve(self, qp, warm_x, warm_impulse):
         """The solver, then (a step it leaves unsolved) the fallback solver, which must say so."""

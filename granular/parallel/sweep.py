@@ -27,7 +27,7 @@ SWEEP_KEYS = {"base", "parameters", "set", "observables", "out"}
 
 
 def _observables():
-    import postprocess as pp
+    from .. import observables as pp
 
     def final_intruder_height(t):
         return float(pp.intruder_height(t)[-1])
@@ -102,7 +102,7 @@ def run_sweep(path: Path, out: Path | None = None, quiet: bool = True) -> Path |
     """Runs this rank's share of the grid; rank 0 (or the only process) writes
     summary.csv and returns its path, other ranks return None."""
     from .. import driver
-    from postprocess import load_trajectory
+    from ..io.hdf5 import read_trajectory as load_trajectory
 
     sweep = load_sweep(path)
     out = Path(out or sweep["out"] or Path("runs") / f"sweep-{Path(path).stem}")

@@ -2,7 +2,8 @@
 penalty DEM peers; a report directory with report.md (the numbers) and PNG plots.
 
 Every code's frames are written in granular's trajectory.h5 layout (peers: by
-granular.peers.trajectory), so the observables of `postprocess` are the same functions for all.
+granular.peers.trajectory), so the observables (granular.observables) are the same functions
+for all. The pictures are drawn by postprocess, which the CLI passes in.
 """
 from __future__ import annotations
 
@@ -14,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import observables as obs
 from ..config import load_config
+from ..io.hdf5 import read_trajectory
 from . import liggghts, yade
 from .liggghts import PeerError
 from .scene import PeerScene, peer_scene
@@ -66,8 +69,6 @@ def rebound_ratio(trajectory) -> float:
     """A single ball dropped on the floor: sqrt(apex gap after the first impact / drop gap),
     gaps between the ball's bottom and the floor (= v_out / v_in of the first impact).
     0 when it does not leave the floor; NaN when it never reaches it."""
-    from postprocess import observables as obs
-
     gap = obs.heights(trajectory)[:, 0] - trajectory.radius[0]
     lowest = int(np.argmin(gap))
     if gap[lowest] > 0.05 * trajectory.radius[0] or lowest == gap.size - 1:
@@ -86,10 +87,7 @@ def rebound_ratio(trajectory) -> float:
 
 
 def summarize(path: Path, config: dict) -> dict:
-    from postprocess import observables as obs
-    from postprocess.trajectory import load_trajectory
-
-    t = load_trajectory(path)
+    t = read_trajectory(path)
     out = {}
     settled = settled_time(config)
     after = t.time >= settled - 1e-9
@@ -149,61 +147,12 @@ def report_table(runs: list[CodeRun]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_comparison(runs: list[CodeRun], out: Path, config: dict) -> list[Path]:
-    from postprocess import observables as obs
-    from postprocess.plots import _pyplot
-    from postprocess.trajectory import load_trajectory
-
-    plt = _pyplot()
-    trajectories = [(r.code, load_trajectory(r.trajectory)) for r in runs]
-    series = {}
-    for code, t in trajectories:
-        s = {}
-        translational, rotational = obs.kinetic_energy(t)
-        s["kinetic_energy"] = translational + rotational
-        if t.body_count == 1:
-            s["ball_height"] = obs.heights(t)[:, 0]
-        else:
-            nut = obs.intruder_index(t)
-            has_intruder = t.radius[nut] > 1.2 * np.median(t.radius)
-            if has_intruder:
-                s["intruder_height"] = obs.intruder_height(t, nut)
-            s["bed_height"] = obs.bed_height(t, exclude=nut if has_intruder else None)
-            s["packing_fraction"] = obs.packing_fraction_series(t)
-        series[code] = (t.time, s)
-    labels = dict(kinetic_energy="kinetic energy [J]", ball_height="ball centre height [m]",
-                  intruder_height="intruder centre height above floor [m]",
-                  bed_height="bed height (90% of centres) [m]",
-                  packing_fraction="packing fraction below the bed height")
-    paths = []
-    for name, label in labels.items():
-        if not any(name in s for _, s in series.values()):
-            continue
-        fig, ax = plt.subplots(figsize=(7, 4.2))
-        for code, (time_, s) in series.items():
-            if name in s:
-                ax.plot(time_, s[name], label=code, linewidth=1.4)
-        if name == "kinetic_energy":
-            ax.set_yscale("symlog", linthresh=1e-9)
-        settled = settled_time(config)
-        ax.axvline(settled, color="k", linestyle=":", linewidth=1, label="settled from")
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel(label)
-        ax.set_title(f"{config['name']}: {label.split(' [')[0]}")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        path = Path(out) / f"{name}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
-    return paths
-
-
 def compare(config_source, peers: list[str], out: Path | None = None, overrides=(),
-            timeout: float = 600.0, log=print) -> Path:
-    """Runs granular and each peer on the config; writes out/report.md, plots, and each code's
-    run under out/<code>/. Returns out."""
+            timeout: float = 600.0, log=print, plot=None) -> Path:
+    """Runs granular and each peer on the config; writes out/report.md and each code's run
+    under out/<code>/. plot(runs, out, config) -> PNG paths draws the comparison's pictures
+    (the CLI passes postprocess.plots.plot_comparison); None: a report without pictures.
+    Returns out."""
     config = load_config(config_source, overrides)
     out = Path(out) if out else Path("runs") / f"compare-{config['name']}-" \
         f"{time.strftime('%Y%m%d-%H%M%S')}"
@@ -221,7 +170,7 @@ def compare(config_source, peers: list[str], out: Path | None = None, overrides=
         runs.append(run_peer(name, scene, out / name, timeout))
     for r in runs:
         r.observables = summarize(r.trajectory, config)
-    plots = plot_comparison(runs, out, config)
+    plots = plot(runs, out, config) if plot is not None else []
     write_report(out, config, scene, runs, plots)
     (out / "summary.json").write_text(json.dumps(
         {r.code: dict(r.observables, wall_time=r.wall_time, time_step=r.time_step,
@@ -254,7 +203,7 @@ def write_report(out: Path, config: dict, scene: PeerScene, runs: list[CodeRun],
 def _compare_command(args) -> None:
     peers = list(PEERS) if args.peer == "all" else [args.peer]
     out = compare(args.config, peers, args.out, args.set, args.timeout,
-                  log=lambda text: print(text, flush=True))
+                  log=lambda text: print(text, flush=True), plot=args.pictures.comparison)
     print((out / "report.md").read_text())
     print(f"wrote {out}")
 

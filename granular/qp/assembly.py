@@ -168,6 +168,16 @@ class QPAssembler:
                          same_pattern, self.cone, contacts.mu)
 
 
+def warm_start_impulses(previous_index: np.ndarray, previous_row_start: np.ndarray,
+                        previous_impulse: np.ndarray, row_start: np.ndarray) -> np.ndarray:
+    """Each contact's row impulses of the step before (previous_index from
+    contact.match_previous), zero for a new contact or one whose row count changed."""
+    out = np.empty(int(row_start[-1]))
+    _kernels.map_multipliers(previous_index, previous_row_start, previous_impulse, row_start,
+                             out)
+    return out
+
+
 def dense_reference(model, contacts, h, free_momentum, wall_velocity, cone_facets):
     """Plain dense construction of eq. (16) in unscaled velocities, for tests:
     returns (M, k, G, lower) with the QP min 1/2 v^T M v + k^T v s.t. G v >= lower."""

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .trajectory import Trajectory
+from .io.hdf5 import Trajectory
 
 UPWARD = 0.5
 
