@@ -1,4 +1,4 @@
-"""`granular run` / `granular resume`: the run directory of DESIGN.md, resume equals an
+"""`granular run` / `granular resume`: the run directory of docs/design.md, resume equals an
 uninterrupted run, Ctrl-C keeps everything."""
 import json
 

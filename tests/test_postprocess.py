@@ -10,7 +10,7 @@ from granular.cli import main  # noqa: E402
 
 def write_trajectory(path, time, position, radius, wall_point, wall_normal, groups,
                      velocity=None, angular_velocity=None, mass=None):
-    """The trajectory.h5 layout of DESIGN.md ("Contracts")."""
+    """The trajectory.h5 layout of docs/design.md ("Contracts")."""
     time = np.asarray(time, float)
     frames, n, dim = position.shape
     rot, ori = (1, 1) if dim == 2 else (3, 4)

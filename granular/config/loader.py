@@ -99,12 +99,48 @@ def load_config(source, overrides=(), name: str | None = None) -> dict:
         raise ConfigError(f"dim: got {dim!r}; expected 2 or 3")
     config = validate_section(ROOT, data, "", dim)
     config["name"] = config["name"] or name or "scene"
+    _fill_defaults(config)
     _check_consistency(config)
     return config
 
 
+def _fill_defaults(config: dict) -> None:
+    """Defaults that follow from other keys: the default material, a body group's size from
+    its radius, a region and the domain from the box, the frame interval from the duration.
+    Fills only what it can; _check_consistency then says what is still missing or wrong."""
+    if config["paper"]["example"] != "none":
+        return
+    names = [m["name"] for m in config["materials"]]
+    if "default" not in names:
+        # every key of a material, at its default (mu 0.5, 2500 kg/m^3, ...)
+        config["materials"].insert(0, validate_section(MATERIAL, {"name": "default"},
+                                                       "materials.default", config["dim"]))
+    container = config["container"]
+    box = container["kind"] == "box" and container["lower"] is not None \
+        and container["upper"] is not None
+    for group in config["bodies"]:
+        if group["radius"] is not None:
+            group["size"]["distribution"], group["size"]["value"] = "mono", group["radius"]
+        if group["kind"] == "single":
+            group["count"] = 1
+        elif box:
+            region = group["region"]
+            region["lower"] = region["lower"] or container["lower"]
+            region["upper"] = region["upper"] or container["upper"]
+    run = config["run"]
+    domain = run["domain"]
+    if box and domain["lower"] is None and domain["upper"] is None:
+        size = [u - l for l, u in zip(container["lower"], container["upper"])]
+        domain["lower"] = [l - s for l, s in zip(container["lower"], size)]
+        domain["upper"] = [u + s for u, s in zip(container["upper"], size)]
+    output = config["output"]
+    if output["frame_interval"] is None:
+        output["frame_interval"] = max(run["duration"] / 100.0, run["step_size"])
+
+
 def _check_consistency(config: dict) -> None:
-    """Rules that tie keys together (each error names the key to change)."""
+    """Rules that tie keys together (each error names the key to change); reads, never
+    fills."""
     if config["paper"]["example"] != "none":
         if config["dim"] != 2 or config["bodies"]:
             raise ConfigError("paper.example: the paper's examples are planar systems of "
@@ -115,11 +151,6 @@ def _check_consistency(config: dict) -> None:
     names = [m["name"] for m in config["materials"]]
     if len(set(names)) != len(names):
         raise ConfigError(f"materials: names must be unique, got {names}")
-    if "default" not in names:
-        # every key of a material, at its default (mu 0.5, 2500 kg/m^3, ...)
-        config["materials"].insert(0, validate_section(MATERIAL, {"name": "default"},
-                                                       "materials.default", config["dim"]))
-        names.insert(0, "default")
 
     def known_material(key, value):
         if value not in names:
@@ -145,8 +176,6 @@ def _check_consistency(config: dict) -> None:
         key = f"bodies.{i}"
         known_material(f"{key}.material", group["material"])
         size = group["size"]
-        if group["radius"] is not None:
-            size["distribution"], size["value"] = "mono", group["radius"]
         needed = dict(mono=("value",), bi=("small", "large"), uniform=("min", "max"),
                       lognormal=("median",))[size["distribution"]]
         for k in needed:
@@ -159,15 +188,11 @@ def _check_consistency(config: dict) -> None:
         if group["kind"] == "single":
             if group["position"] is None:
                 raise ConfigError(f"{key}.position: missing; a single body needs its centre")
-            group["count"] = 1
         else:
             region = group["region"]
             if region["lower"] is None or region["upper"] is None:
-                if container["kind"] != "box":
-                    raise ConfigError(f"{key}.region: missing; give lower and upper (there is "
-                                      f"no box to default to)")
-                region["lower"] = region["lower"] or container["lower"]
-                region["upper"] = region["upper"] or container["upper"]
+                raise ConfigError(f"{key}.region: missing; give lower and upper (there is "
+                                  f"no box to default to)")
             if any(u <= l for l, u in zip(region["lower"], region["upper"])):
                 raise ConfigError(f"{key}.region.upper: got {region['upper']}; must exceed "
                                   f"region.lower {region['lower']} on every axis")
@@ -198,17 +223,11 @@ def _check_consistency(config: dict) -> None:
     if (domain["lower"] is None) != (domain["upper"] is None):
         missing = "lower" if domain["lower"] is None else "upper"
         raise ConfigError(f"run.domain.{missing}: missing; give both corners or neither")
-    if domain["lower"] is None and container["kind"] == "box":
-        size = [u - l for l, u in zip(container["lower"], container["upper"])]
-        domain["lower"] = [l - s for l, s in zip(container["lower"], size)]
-        domain["upper"] = [u + s for u, s in zip(container["upper"], size)]
-    elif domain["lower"] is not None and any(u <= l for l, u in zip(domain["lower"],
-                                                                     domain["upper"])):
+    if domain["lower"] is not None and any(u <= l for l, u in zip(domain["lower"],
+                                                                   domain["upper"])):
         raise ConfigError(f"run.domain.upper: got {domain['upper']}; must exceed "
                           f"run.domain.lower {domain['lower']} on every axis")
     output = config["output"]
-    if output["frame_interval"] is None:
-        output["frame_interval"] = max(run["duration"] / 100.0, run["step_size"])
     if output["frame_interval"] < run["step_size"]:
         raise ConfigError(f"output.frame_interval: got {output['frame_interval']}; must be at "
                           f"least run.step_size = {run['step_size']}")
