@@ -50,7 +50,7 @@ def one_contact_qp(block, lower, q, mu):
 
 def sphere_pair_block(rng, dim):
     """The exact-cone rows [n; t1; t2] of two spheres (radii, masses random), mass-scaled as
-    in qp/_kernels.fill_csc_exact: W = B B^T = diag(a, b, b), b = a (1 + m R^2 / I) summed."""
+    in qp/_kernels.exact_rows: W = B B^T = diag(a, b, b), b = a (1 + m R^2 / I) summed."""
     from granular.qp._kernels import tangent_basis
     normal = rng.normal(size=(1, dim))
     normal /= np.linalg.norm(normal)
