@@ -185,6 +185,14 @@ class Scene:
     def body_count(self) -> int:
         return len(self._bodies)
 
+    def body_positions(self) -> np.ndarray:
+        """(N, dim) centres of the bodies added so far."""
+        return np.array([body[0] for body in self._bodies]).reshape(-1, self.dim)
+
+    def plane_points(self) -> np.ndarray:
+        """(P, dim) reference points of the planes added so far (a box: its corners' faces)."""
+        return np.array([plane[0] for plane in self._planes]).reshape(-1, self.dim)
+
     # ---- walls -----------------------------------------------------------------------------
     def add_plane(self, point, normal, material: str = "default", amplitude=None,
                   frequency: float = 0.0, phase: float = 0.0, group: str | None = None,
