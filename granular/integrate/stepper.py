@@ -82,33 +82,15 @@ class Simulation:
         if settings.cone not in self.solver.cones:
             raise ValueError(f"solver {self.solver.name!r} cannot solve cone={settings.cone!r}; "
                              f"it supports {self.solver.cones}")
-        self.domain = None
-        if settings.domain is not None:
-            lower, upper = (np.asarray(c, float).reshape(model.dim) for c in settings.domain)
-            if not np.all(upper > lower):
-                raise ValueError(f"domain upper corner {upper.tolist()} must exceed the lower "
-                                 f"corner {lower.tolist()} on every axis")
-            self.domain = (lower, upper)
-        fallback = settings.fallback_solver
-        if fallback == "auto":
-            fallback = None
-            if self.solver.name != "clarabel":
-                from ..qp import ClarabelSolver
-                fallback = ClarabelSolver()
-        self.fallback_solver = fallback
+        self.domain = self._domain_box(model, settings.domain)
+        self.fallback_solver = self._fallback(settings.fallback_solver)
         self.fallbacks = 0  # steps the fallback solver had to solve
         self.cell_list = CellList(model.radius, model.dim)
         self.contact_finder = ContactFinder(model.dim, capacity=max(64, 4 * model.body_count))
         # each hook is called only on the effects that override it (effects/base.py)
         self._hooks = {hook: [e for e in self.effects.values() if type(e).overrides(hook)]
                        for hook in HOOKS}
-        families = [e.rows() for e in self._hooks["rows"]]
-        if len(families) > 1:
-            raise ValueError(f"effects {[e.name for e in self._hooks['rows']]} each bring "
-                             f"their own rows; at most one can")
-        self.assembler = QPAssembler(model, self.cone_facets, settings.cone,
-                                     settings.max_recovery_speed,
-                                     rows=families[0] if families else None)
+        self.assembler = self._assembler()
         self.sqrt_mass = self.assembler.sqrt_mass
         self.mass_diagonal = self.sqrt_mass**2
         self._force = np.zeros(self.assembler.n_vars)
@@ -130,6 +112,35 @@ class Simulation:
     @property
     def epsilon(self) -> float:
         return self.settings.epsilon
+
+    @staticmethod
+    def _domain_box(model, domain):
+        if domain is None:
+            return None
+        lower, upper = (np.asarray(c, float).reshape(model.dim) for c in domain)
+        if not np.all(upper > lower):
+            raise ValueError(f"domain upper corner {upper.tolist()} must exceed the lower "
+                             f"corner {lower.tolist()} on every axis")
+        return lower, upper
+
+    def _fallback(self, fallback):
+        if fallback != "auto":
+            return fallback
+        if self.solver.name == "clarabel":
+            return None
+        from ..qp import ClarabelSolver
+        return ClarabelSolver()
+
+    def _assembler(self) -> QPAssembler:
+        """The QP assembler, with the row family of the effect that brings one (or the
+        cone's)."""
+        families = [e.rows() for e in self._hooks["rows"]]
+        if len(families) > 1:
+            raise ValueError(f"effects {[e.name for e in self._hooks['rows']]} each bring "
+                             f"their own rows; at most one can")
+        return QPAssembler(self.model, self.cone_facets, self.settings.cone,
+                           self.settings.max_recovery_speed,
+                           rows=families[0] if families else None)
 
     @staticmethod
     def _default_epsilon(model) -> float:
