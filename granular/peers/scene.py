@@ -43,7 +43,6 @@ class PeerScene:
     settle: float                 # [s]
     time_step: float              # the peer's dt [s]
     frame_steps: int              # peer steps between frames
-    granular_step: float          # granular's h [s], for the report
     model: object = None          # the granular Model (walls for the trajectory layout)
 
     @property
@@ -125,4 +124,4 @@ def peer_scene(config: dict, rayleigh_fraction: float = RAYLEIGH_FRACTION,
         drive_amplitude=amplitude, drive_frequency=frequency, drive_start=start,
         duration=float(config["run"]["duration"]), settle=float(config["settle"]["duration"]),
         time_step=dt, frame_steps=max(1, int(round(frame_interval / dt))),
-        granular_step=float(config["run"]["step_size"]), model=model)
+        model=model)
