@@ -4,7 +4,7 @@ import csv
 import pytest
 
 from granular.bench import STEP_SOLVERS, step_benchmark
-from granular.bench_solvers import accuracy_study
+from granular.bench.solvers import accuracy_study
 from granular.cli import main
 
 
@@ -40,7 +40,7 @@ def test_accuracy_study_writes_csv_and_png(tmp_path):
 
 
 def test_bed_study_converges_to_its_reference_and_reports_caps(tmp_path):
-    from granular.bench_solvers import BED_READING, bed_accuracy_study
+    from granular.bench.solvers import BED_READING, bed_accuracy_study
     rows = bed_accuracy_study(tmp_path, size="quick", tolerances=(1e-1, 1e-4), caps=(2,),
                               families=[("dual", "exact")], reference=("dual", 1e-7),
                               cache_dir=None, log=lambda *_: None)

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from granular.bench import (BedCapture, _capture, _read_capture, _write_capture,
+from granular.bench.step import (BedCapture, _capture, _read_capture, _write_capture,
                             SHAKEN_BED_SETTLE, shaken_bed_simulation)
 from granular.scene.presets import shaken_bed
 
@@ -72,7 +72,7 @@ def test_a_captured_moment_continues_the_run_it_came_from(tmp_path):
 
 
 def test_bench_step_on_the_bed_reports_phases_iterations_and_the_floor(tmp_path, capsys):
-    from granular.bench import SHAKEN_BED_VERSION
+    from granular.bench.step import SHAKEN_BED_VERSION
     from granular.cli import main
     sim = shaken_bed_simulation(250, "dual", tolerance=1e-2)
     sim.run(3)
@@ -97,7 +97,7 @@ def test_bench_step_on_the_bed_reports_phases_iterations_and_the_floor(tmp_path,
 
 
 def test_tiled_bed_carries_each_tiles_warm_start_and_drops_inner_walls():
-    from granular.bench import BED_WALLS, tile_capture
+    from granular.bench.step import BED_WALLS, tile_capture
     sim = shaken_bed_simulation(250, "dual", tolerance=1e-2)
     sim.run(8)
     base = _capture(sim, 250, 0, "resting")

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .integrate import Simulation
-from .qp import SOLVERS, solver_by_name
-from .qp.solver import SolveResult, SolveStatus
-from .scene import settled_pile
-from .state import State
+from ..integrate import Simulation
+from ..qp.solver import SolveResult, SolveStatus
+from ..scene import settled_pile
+from ..state import State
+from .common import STEP_SOLVERS, make_solver
 
 
 def _buffer_bytes(sim: Simulation) -> int:
@@ -28,40 +28,12 @@ def _buffer_bytes(sim: Simulation) -> int:
     return total
 
 
-class _NoSolve:
-    """Stands in for a solver when only neighbor search and assembly are timed: the state
-    keeps its velocities (the pile stays as built), the QP is built but not solved."""
-
-    name = "none"
-    cones = ("polyhedral", "exact")
-
-    def solve(self, qp, warm_x, warm_impulse):
-        return SolveResult(x=warm_x, impulse=np.zeros(qp.n_rows), iterations=0,
-                           status=SolveStatus.SOLVED, detail="not solved (timing only)")
-
-    def reset(self):
-        pass
-
-
 def _warm_up(dim, solver_name, cone="polyhedral"):
     """Compile every kernel on a tiny scene so no timing includes numba compilation."""
     model, state = settled_pile(dim, 8 if dim == 2 else 27).build()
-    sim = Simulation(model, state, step_size=1e-3, solver=_make_solver(solver_name),
+    sim = Simulation(model, state, step_size=1e-3, solver=make_solver(solver_name),
                      cone=cone)
     sim.run(2)
-
-
-STEP_SOLVERS = (*SOLVERS, "none")
-
-
-def _make_solver(name, tolerance=None, max_iterations=None):
-    """A stepper solver by name (or the no-solve stand-in); tolerance or max_iterations None
-    keeps each solver's default."""
-    if name == "none":
-        return _NoSolve()
-    if name not in SOLVERS:
-        raise ValueError(f"--solver must be one of: {', '.join(STEP_SOLVERS)} (got {name!r})")
-    return solver_by_name(name, tolerance, max_iterations)
 
 
 def step_benchmark(dim: int = 3, n: int = 1000, steps: int = 5, settle_steps: int = 3,
@@ -73,7 +45,7 @@ def step_benchmark(dim: int = 3, n: int = 1000, steps: int = 5, settle_steps: in
     _warm_up(dim, solver, cone if solver != "none" else "polyhedral")
     model, state = settled_pile(dim, n, friction=friction).build()
     sim = Simulation(model, state, step_size=step_size, cone_facets=cone_facets,
-                     solver=_make_solver(solver, tolerance), cone=cone)
+                     solver=make_solver(solver, tolerance), cone=cone)
     start = time.perf_counter()
     sim.run(settle_steps)
     settle_seconds = time.perf_counter() - start
@@ -134,8 +106,8 @@ def effect_pile(dim: int, n: int, effect: str | None = None, friction: float = 0
     elif effect == "drag":
         scene.set_drag(viscosity=1e-3, fluid_density=1000.0)
     elif effect in ("drum", "piston"):
-        upper = np.max([p[0] for p in scene._planes], axis=0)
-        top = np.max(np.array([b[0] for b in scene._bodies])[:, -1]) + 2 * radius
+        upper = np.max(scene.plane_points(), axis=0)
+        top = np.max(scene.body_positions()[:, -1]) + 2 * radius
         centre = upper / 2
         if effect == "drum":
             axis = None if dim == 2 else np.eye(3)[1]
@@ -161,9 +133,9 @@ def effects_benchmark(dim: int = 3, n: int = 1000, steps: int = 5, solver: str =
     for effect in (None, *effects):
         # compile the effect's kernels on a tiny pile first
         small, small_state = effect_pile(dim, 8 if dim == 2 else 27, effect).build()
-        Simulation(small, small_state, step_size=step_size, solver=_make_solver(solver)).run(2)
+        Simulation(small, small_state, step_size=step_size, solver=make_solver(solver)).run(2)
         model, state = effect_pile(dim, n, effect).build()
-        sim = Simulation(model, state, step_size=step_size, solver=_make_solver(solver))
+        sim = Simulation(model, state, step_size=step_size, solver=make_solver(solver))
         sim.run(3)
         sim.history.clear()
         start = time.perf_counter()
@@ -331,8 +303,6 @@ def register_bench(sub) -> None:
     p.add_argument("runs", nargs="+", help="run directories")
     p.add_argument("--json", action="store_true", help="one JSON object per run")
     p.set_defaults(func=_run_runlog)
-    from . import bench_solvers
-    bench_solvers.register_bench(sub)
 
 
 # ---- the shaken 3D bed (issue 11): scene, captured states, one step's problem --------------
@@ -350,10 +320,10 @@ def shaken_bed_simulation(n: int = 1000, solver="dual", tolerance: float | None 
     """A Simulation of `scene.presets.shaken_bed(n, tiles=tiles)` at t = 0 with the exact
     cone (eq. 18), h = 1/300 s, the default eps (a quarter of the median radius), restitution
     off; `solver` is a registered name or a solver object."""
-    from .scene.presets import shaken_bed
+    from ..scene.presets import shaken_bed
     model, state = shaken_bed(n, settle=SHAKEN_BED_SETTLE, seed=seed, tiles=tiles).build()
     if isinstance(solver, str):
-        solver = _make_solver(solver, tolerance, max_iterations)
+        solver = make_solver(solver, tolerance, max_iterations)
     return Simulation(model, state, step_size=SHAKEN_BED_STEP, solver=solver, cone="exact")
 
 
@@ -425,7 +395,7 @@ def tile_capture(capture: BedCapture, tiles: int) -> BedCapture:
     copied, and the warm start carried over by contact id, body ids shifted per tile; the
     contacts with the walls between tiles are dropped (the neighbour tile's spheres take
     their place, cold-started)."""
-    from .scene.presets import bed_width
+    from ..scene.presets import bed_width
     if capture.tiles != 1:
         raise ValueError("tile a capture of one bed, not an already tiled one")
     base = capture.state.position.shape[0]
@@ -568,7 +538,7 @@ def bed_step_benchmark(n: int = 1000, phase: str = "shaken", solver: str = "dual
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # unsolved steps are counted below
         # compile every kernel on a small bed first
-        shaken_bed_simulation(250, _make_solver(solver, tolerance, max_iterations)).run(2)
+        shaken_bed_simulation(250, make_solver(solver, tolerance, max_iterations)).run(2)
         sim.run(steps)
     hist = sim.history
     bandwidth = memory_bandwidth() if bandwidth is None else bandwidth

@@ -20,16 +20,17 @@ from pathlib import Path
 
 import numpy as np
 
-from .integrate import Simulation
-from .scene import Scene
-from .scene.presets import brazil_nut_2d
+from ..integrate import Simulation
+from ..scene import Scene
+from ..scene.presets import brazil_nut_2d
+from .common import make_solver
 
 
 # ---- FCLIB --------------------------------------------------------------------------------
 def fclib_benchmark(paths, solvers=("apgd", "clarabel", "osqp"), tolerance=1e-6,
                     clarabel_tolerance=1e-10, osqp_facets=8):
     """Yields one dict per (problem, solver)."""
-    from .qp.local import read_fclib, solve_local
+    from ..qp.local import read_fclib, solve_local
     for path in paths:
         try:
             problem = read_fclib(path)
@@ -117,9 +118,8 @@ def _observables(sim, intruder, small):
 
 def simulate(scene, h, duration, solver_name, cone, facets, tolerance, sample_every):
     """Runs one configuration; returns a dict of per-sample arrays and costs."""
-    from .bench import _make_solver
     model, state = scene.build()
-    solver = _make_solver(solver_name, tolerance)
+    solver = make_solver(solver_name, tolerance)
     sim = Simulation(model, state, step_size=h, cone_facets=facets, solver=solver, cone=cone)
     intruder = int(np.argmax(model.radius))
     small = np.flatnonzero(np.arange(model.body_count) != intruder)
@@ -272,7 +272,7 @@ BED_OBSERVABLES = (("packing_error", "packing fraction after settling"),
 def bed_solver_families():
     """(solver, cone) of the study: every registered solver that solves the exact cone
     (eq. 18), and OSQP on the 8-facet polyhedral cone (eq. 16)."""
-    from .qp import SOLVERS, solver_by_name
+    from ..qp import SOLVERS, solver_by_name
     families = [(name, "exact") for name in SOLVERS if "exact" in solver_by_name(name).cones]
     if "osqp" in SOLVERS:
         families.append(("osqp", "polyhedral"))
@@ -294,11 +294,11 @@ def bed_run(n, settle, shakes, solver, cone="exact", tolerance=None, max_iterati
     """One run of the shaken bed from its initial lattice: settle, then `shakes` shakes.
     Returns costs and observables; a run past `budget_seconds` stops there and keeps only
     its cost per simulated second (observables None)."""
-    from .bench import SHAKEN_BED_STEP, _make_solver
-    from .scene.presets import shaken_bed
+    from .step import SHAKEN_BED_STEP
+    from ..scene.presets import shaken_bed
     model, state = shaken_bed(n, settle=settle).build()
     sim = Simulation(model, state, step_size=SHAKEN_BED_STEP, cone=cone,
-                     solver=_make_solver(solver, tolerance, max_iterations))
+                     solver=make_solver(solver, tolerance, max_iterations))
     settle_steps = int(round(settle / SHAKEN_BED_STEP))
     total = settle_steps + int(round(shakes / (15.0 * SHAKEN_BED_STEP)))
     intruder = int(np.argmax(model.radius))
@@ -351,7 +351,7 @@ def _bed_errors(run, reference):
 
 def _bed_reference(n, settle, shakes, solver, tolerance, cache_dir, log):
     """The tight reference run, cached (it is the same every time)."""
-    from .bench import SHAKEN_BED_VERSION
+    from ..bench import SHAKEN_BED_VERSION
     path = None
     if cache_dir is not None:
         path = Path(cache_dir) / (f"bed_reference_v{SHAKEN_BED_VERSION}_n{n}_settle{settle:g}_"
