@@ -351,7 +351,7 @@ def _bed_errors(run, reference):
 
 def _bed_reference(n, settle, shakes, solver, tolerance, cache_dir, log):
     """The tight reference run, cached (it is the same every time)."""
-    from ..bench import SHAKEN_BED_VERSION
+    from .step import SHAKEN_BED_VERSION
     path = None
     if cache_dir is not None:
         path = Path(cache_dir) / (f"bed_reference_v{SHAKEN_BED_VERSION}_n{n}_settle{settle:g}_"
