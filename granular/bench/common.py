@@ -22,14 +22,14 @@ class NoSolve:
         pass
 
 
-STEP_SOLVERS = (*SOLVERS, "none")
+STEP_SOLVERS = ("auto", *SOLVERS, "none")
 
 
-def make_solver(name, tolerance=None, max_iterations=None):
-    """A stepper solver by name (or the no-solve stand-in); tolerance or max_iterations None
-    keeps each solver's default."""
+def make_solver(name, tolerance=None, max_iterations=None, dim=3, cone="exact"):
+    """A stepper solver by name (or the no-solve stand-in; auto: the one qp/auto.py picks
+    for dim and cone); tolerance or max_iterations None keeps each solver's default."""
     if name == "none":
         return NoSolve()
-    if name not in SOLVERS:
+    if name not in STEP_SOLVERS:
         raise ValueError(f"--solver must be one of: {', '.join(STEP_SOLVERS)} (got {name!r})")
-    return solver_by_name(name, tolerance, max_iterations)
+    return solver_by_name(name, tolerance, max_iterations, dim=dim, cone=cone)

@@ -58,8 +58,9 @@ DRAG = Section("drag", "Fluid drag on every body (a body force; 0: off).", [
 EFFECTS = Section("effects", "Optional physics of granular's scheme; each is off (and costs "
                   "nothing) unless asked for. Rolling resistance and cohesion are on where a "
                   "material pair has a non-zero coefficient.", [
-    Field("restitution", "bool", "Newton restitution with the materials' `restitution` e "
-          "(false: fully inelastic contacts, the paper's scheme)", False),
+    Field("restitution", "bool", "Poisson-type restitution (docs/effects.md) with the "
+          "materials' `restitution` e (false: fully inelastic contacts, the paper's scheme)",
+          False),
     Field("bounce_speed", "float", "restitution acts on contacts approaching faster than this",
           0.1, "m/s", minimum=0),
     Field("cohesion_range", "float", "cohesion acts on gaps up to this times the smaller "
@@ -127,16 +128,20 @@ SOLVER = Section("solver", "The QP solver of eq. (16) (docs/solvers.md). Each so
           "otherwise dual; qp/auto.py); gauss_seidel: projected Gauss-Seidel with exact "
           "local solves (eq. 16 or 18); dual: matrix-free accelerated projected gradient on "
           "the dual (eq. 16 or 18); osqp: OSQP on the polyhedral QP (eq. 16); clarabel: "
-          "interior point (eq. 16 or 18, the accuracy reference)", "auto",
-          choices=("auto", "gauss_seidel", "dual", "osqp", "clarabel")),
+          "interior point (eq. 16 or 18, the accuracy reference); interior_point: matrix-free "
+          "interior point with a CG inner solve (eq. 16 or 18; Newton iterations independent "
+          "of stack height)", "auto",
+          choices=("auto", "gauss_seidel", "dual", "osqp", "clarabel", "interior_point")),
     Field("tolerance", "float|null", "null: the solver's default. gauss_seidel: largest "
           "contact-velocity change of the last sweep over the step's load speed (1e-2); dual: "
           "relative natural-map residual (1e-6); osqp: eps_abs = eps_rel (1e-6); clarabel: "
-          "gap and feasibility (1e-8)", None, minimum=0, exclusive_minimum=True),
+          "gap and feasibility (1e-8); interior_point: relative natural-map residual (1e-6)",
+          None, minimum=0, exclusive_minimum=True),
     Field("max_iterations", "int|null", "null: the solver's default. A step short of the "
           "tolerance is retried once, longer: gauss_seidel 300 sweeps, then 2 x 300 more; "
           "dual 5000, then 5 x 5000 from its best iterate; osqp 20000, then 10 x 20000; "
-          "clarabel 200, then 5 x 200", None, minimum=1),
+          "clarabel 200, then 5 x 200; interior_point 50, then 4 x 50 (or until no 10% gain in "
+          "10)", None, minimum=1),
     Field("fallback", "choice", "solver for a step still unsolved after the retry (its "
           "status in log.jsonl then reads `fallback clarabel: ...`); none: no fallback",
           "clarabel", choices=("clarabel", "none")),
@@ -161,6 +166,11 @@ RUN = Section("run", "Time stepping.", [
     Field("cone", "choice", "friction cone: polyhedral (eq. 16, cone_facets rows) or exact "
           "(the circular cone of eq. 18; any solver but osqp)", "polyhedral",
           choices=("polyhedral", "exact")),
+    Field("friction_model", "choice", "friction law: ccp (the cone complementarity problem of "
+          "the paper as it is, which lifts a sliding contact by h mu times its slip speed) or coulomb "
+          "(Coulomb's law by a fixed point over it, effects/coulomb.py; a step where it does not "
+          "converge keeps the ccp solution and says so in its status)", "ccp",
+          choices=("ccp", "coulomb")),
     Field("on_unsolved", "choice", "a step the solver does not solve: warn and go on, or stop",
           "warn", choices=("warn", "raise")),
     Field("seed", "int", "seed of the random generators", 0, minimum=0),

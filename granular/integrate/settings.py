@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 ON_UNSOLVED = ("warn", "raise")
+FRICTION_MODELS = ("ccp", "coulomb")
 
 
 @dataclass(frozen=True)
@@ -32,6 +33,11 @@ class StepSettings:
     solver's best iterate and says so in the stats and a RuntimeWarning; 'raise' stops with
     SimulationError.
 
+    friction_model: 'ccp' solves the step's cone complementarity problem as it is, the
+    relaxed law of sec. 5.1 (a sliding contact separates at mu |v_t|); 'coulomb' solves
+    Coulomb's law by a fixed point over it (effects/coulomb.py), keeping the CCP solution
+    where the fixed point does not converge (its status says so).
+
     fallback_solver: a step the solver leaves unsolved (after its own retry) is solved again
     by this one: a Solver, 'auto' (Clarabel, interior point, unless the solver is Clarabel
     already) or None (off). A step solved by the fallback says so in its status
@@ -48,6 +54,7 @@ class StepSettings:
     domain: tuple | None = None
     on_unsolved: str = "warn"
     fallback_solver: object = None
+    friction_model: str = "ccp"
 
     def __post_init__(self):
         if self.step_size is None or not self.step_size > 0:
@@ -56,6 +63,9 @@ class StepSettings:
             raise ValueError(f"epsilon must be >= 0, got {self.epsilon}")
         if self.on_unsolved not in ON_UNSOLVED:
             raise ValueError(f"on_unsolved must be 'warn' or 'raise', got {self.on_unsolved!r}")
+        if self.friction_model not in FRICTION_MODELS:
+            raise ValueError(f"friction_model must be one of {FRICTION_MODELS}, got "
+                             f"{self.friction_model!r}")
         if self.max_recovery_speed is not None and not self.max_recovery_speed > 0:
             raise ValueError(f"max_recovery_speed must be > 0 or None, got "
                              f"{self.max_recovery_speed}")

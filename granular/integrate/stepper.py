@@ -9,6 +9,7 @@ import numpy as np
 
 from ..contact import ContactFinder, match_previous
 from ..effects import HOOKS, StepContext, effects_for
+from ..effects.coulomb import CoulombFixedPoint
 from ..neighbor import CellList
 from ..qp import QPAssembler, OSQPSolver
 from ..qp.assembly import sliding_facets, warm_start_impulses
@@ -84,6 +85,10 @@ class Simulation:
                              f"it supports {self.solver.cones}")
         self.domain = self._domain_box(model, settings.domain)
         self.fallback_solver = self._fallback(settings.fallback_solver)
+        if settings.friction_model == "coulomb":
+            self.solver = CoulombFixedPoint(self.solver)
+            if self.fallback_solver is not None:
+                self.fallback_solver = CoulombFixedPoint(self.fallback_solver)
         self.fallbacks = 0  # steps the fallback solver had to solve
         self.cell_list = CellList(model.radius, model.dim)
         self.contact_finder = ContactFinder(model.dim, capacity=max(64, 4 * model.body_count))
@@ -193,6 +198,8 @@ class Simulation:
         qp, warm_impulse = self._assemble(ctx, contacts, free_momentum, previous_index, same)
         t2 = time.perf_counter()
         result = self._solve(qp, self.sqrt_mass * v, warm_impulse)
+        for effect in self._hooks["after_solve"]:
+            result = effect.after_solve(ctx, qp, result, self._solve)
         v_new = result.x / self.sqrt_mass
         self._apply_failure_policy(result, v_new, contacts)
         t3 = time.perf_counter()
