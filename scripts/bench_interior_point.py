@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from solver_helpers import Capture  # noqa: E402
 
 from granular import Scene, Simulation  # noqa: E402
-from granular.bench_solvers import brazil_nut_3d  # noqa: E402
+from granular.bench.solvers import brazil_nut_3d  # noqa: E402
 from granular.qp import (ClarabelSolver, DualSolver, GaussSeidelSolver,  # noqa: E402
                          InteriorPointSolver)
 
