@@ -67,6 +67,28 @@ def row_norms_squared(col_ptr, row_index, values, n_rows, out):
         out[row_index[p]] += values[p] * values[p]
 
 
+@njit(cache=True)
+def warm_start_scale(q, x, lower, gamma):
+    """s >= 0 minimising 1/2 |s A^T gamma - q|^2 - s l.gamma, with x = A^T gamma - q; then
+    gamma *= s and x = s A^T gamma - q in place (qp/dual_solver.scale_warm_start). Serial
+    loops: BLAS dot products spin threads on a busy machine (40 ms here for 3e4 entries)."""
+    qa = 0.0
+    aa = 0.0
+    for j in range(x.shape[0]):
+        a = x[j] + q[j]
+        qa += q[j] * a
+        aa += a * a
+    lg = 0.0
+    for i in range(gamma.shape[0]):
+        lg += lower[i] * gamma[i]
+    scale = max((qa + lg) / aa, 0.0) if aa > 0.0 else 0.0
+    for i in range(gamma.shape[0]):
+        gamma[i] *= scale
+    for j in range(x.shape[0]):
+        x[j] = scale * (x[j] + q[j]) - q[j]
+    return scale
+
+
 # ---- cones --------------------------------------------------------------------------------
 @njit(cache=True, inline="always")
 def _project_block(z, out, start, rows, mu):

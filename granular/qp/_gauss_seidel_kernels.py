@@ -132,13 +132,8 @@ def rows_of(row_start, c):
 @njit(cache=True, inline="always", error_model="numpy")
 def _scatter(block, cols, b0, c0, wd, r0, rows, delta, x):
     """x[cols] += B_c^T delta[r0:r0+rows] (B_c column-major: a column's rows adjacent; the
-    two- and three-row blocks of the exact cone keep delta in registers)."""
-    if rows == 3:
-        d0, d1, d2 = delta[r0], delta[r0 + 1], delta[r0 + 2]
-        for m in range(wd):
-            p = b0 + 3 * m
-            x[cols[c0 + m]] += block[p] * d0 + block[p + 1] * d1 + block[p + 2] * d2
-    elif rows == 2:
+    two-row blocks of the 2D exact cone keep delta in registers; 3D spheres: _cone3_update)."""
+    if rows == 2:
         d0, d1 = delta[r0], delta[r0 + 1]
         for m in range(wd):
             p = b0 + 2 * m
@@ -155,16 +150,7 @@ def _scatter(block, cols, b0, c0, wd, r0, rows, delta, x):
 def _block_times(block, cols, b0, c0, wd, rows, x, lower, r0, y):
     """y = B_c x[cols] - lower_c, one pass over the block's columns with a running sum per
     row (independent chains: the rows' sums overlap in the pipeline)."""
-    if rows == 3:
-        y0, y1, y2 = -lower[r0], -lower[r0 + 1], -lower[r0 + 2]
-        for m in range(wd):
-            p = b0 + 3 * m
-            xm = x[cols[c0 + m]]
-            y0 += block[p] * xm
-            y1 += block[p + 1] * xm
-            y2 += block[p + 2] * xm
-        y[0], y[1], y[2] = y0, y1, y2
-    elif rows == 2:
+    if rows == 2:
         y0, y1 = -lower[r0], -lower[r0 + 1]
         for m in range(wd):
             p = b0 + 2 * m
@@ -183,16 +169,58 @@ def _block_times(block, cols, b0, c0, wd, rows, x, lower, r0, y):
 
 # ---- local solves ---------------------------------------------------------------------------
 @njit(cache=True, inline="always", error_model="numpy")
-def _project_cone(zn, zt1, zt2, mu):
-    """Euclidean projection of (zn, zt) on {|z_t| <= mu z_n} (zt2 = 0 in 2D)."""
+def _project_scaled(zn, zt1, zt2, mu, shrink):
+    """Euclidean projection of (zn, zt) on {|z_t| <= mu z_n} (zt2 = 0 in 2D), with
+    shrink = 1 / (1 + mu^2) given (precomputed per contact on the sweep's path)."""
     t = np.sqrt(zt1 * zt1 + zt2 * zt2)
     if t <= mu * zn:
         return zn, zt1, zt2
     if mu * t <= -zn:
         return 0.0, 0.0, 0.0
-    n = (zn + mu * t) / (1.0 + mu * mu)
+    n = (zn + mu * t) * shrink
     s = mu * n / t
     return n, zt1 * s, zt2 * s
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _project_cone(zn, zt1, zt2, mu):
+    return _project_scaled(zn, zt1, zt2, mu, 1.0 / (1.0 + mu * mu))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _cone3_update(c, block, cols, local, block_start, col_start, r0, lower, gamma, x):
+    """_update_contact for a 3-row cone block with W = diag(a, b, b), the bulk of a 3D
+    exact-cone bed, with everything in registers: y = B x - l, the closed form in
+    z = W^(1/2) gamma, gamma += change, x += B^T change. Returns |W change|^2."""
+    b0 = block_start[c]
+    c0 = col_start[c]
+    wd = col_start[c + 1] - c0
+    y0 = -lower[r0]
+    y1 = -lower[r0 + 1]
+    y2 = -lower[r0 + 2]
+    for m in range(wd):
+        p = b0 + 3 * m
+        xm = x[cols[c0 + m]]
+        y0 += block[p] * xm
+        y1 += block[p + 1] * xm
+        y2 += block[p + 2] * xm
+    sa, isa, sb, isb = local[c, 2], local[c, 3], local[c, 4], local[c, 5]
+    g0 = gamma[r0]
+    g1 = gamma[r0 + 1]
+    g2 = gamma[r0 + 2]
+    zn, z1, z2 = _project_scaled(sa * g0 - y0 * isa, sb * g1 - y1 * isb, sb * g2 - y2 * isb,
+                                 local[c, 6], local[c, 7])
+    d0 = zn * isa - g0
+    d1 = z1 * isb - g1
+    d2 = z2 * isb - g2
+    gamma[r0] = g0 + d0
+    gamma[r0 + 1] = g1 + d1
+    gamma[r0 + 2] = g2 + d2
+    for m in range(wd):
+        p = b0 + 3 * m
+        x[cols[c0 + m]] += block[p] * d0 + block[p + 1] * d1 + block[p + 2] * d2
+    a, b = local[c, 0], local[c, 1]
+    return (a * d0) ** 2 + (b * d1) ** 2 + (b * d2) ** 2
 
 
 @njit(cache=True, error_model="numpy")
@@ -259,7 +287,7 @@ def _rows_local(w, w0, rows, y, gamma, r0, out, passes):
             break
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _update_contact(c, block, cols, w, local, block_start, col_start, w_start, row_start,
                     width, diagonal_tangent, lower, mu, exact, gamma, x, local_passes, y, new):
     """One contact's exact local solve against the current x, then x += B_c^T (change).
@@ -286,17 +314,7 @@ def _update_contact(c, block, cols, w, local, block_start, col_start, w_start, r
         zn = sa * g0 - y[0] * isa
         z1 = sb * g1 - y[1] * isb
         z2 = sb * g2 - y[2] * isb if rows == 3 else 0.0
-        t = np.sqrt(z1 * z1 + z2 * z2)
-        if t > mu_z * zn:                   # outside the widened cone: project
-            if mu_z * t <= -zn:
-                zn = 0.0
-                z1 = 0.0
-                z2 = 0.0
-            else:
-                zn = (zn + mu_z * t) * shrink
-                scale = mu_z * zn / t
-                z1 *= scale
-                z2 *= scale
+        zn, z1, z2 = _project_scaled(zn, z1, z2, mu_z, shrink)
         y[0] = zn * isa - g0
         y[1] = z1 * isb - g1
         change = (a * y[0]) ** 2 + (bb * y[1]) ** 2
@@ -320,6 +338,20 @@ def _update_contact(c, block, cols, w, local, block_start, col_start, w_start, r
     return change
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _visit(c, block, cols, w, local, block_start, col_start, w_start, row_start, width,
+           diagonal_tangent, lower, mu, exact, gamma, x, local_passes, y, new):
+    """A sweep's visit of contact c: the 3-row sphere block inline (the common case, kept
+    small so the sweep's loop stays in registers), anything else by a call."""
+    r0 = row_start[c]
+    if row_start[c + 1] - r0 == 3 and diagonal_tangent[c]:
+        return _cone3_update(c, block, cols, local, block_start, col_start, r0, lower, gamma,
+                             x)
+    return _update_contact(c, block, cols, w, local, block_start, col_start, w_start,
+                           row_start, width, diagonal_tangent, lower, mu, exact, gamma, x,
+                           local_passes, y, new)
+
+
 @njit(cache=True, error_model="numpy")
 def sweep(order, forward, block, cols, w, local, block_start, col_start, w_start, row_start,
           width, diagonal_tangent, lower, mu, exact, gamma, x, local_passes, max_rows):
@@ -331,9 +363,25 @@ def sweep(order, forward, block, cols, w, local, block_start, col_start, w_start
     n = order.shape[0]
     for k in range(n):
         c = order[k] if forward else order[n - 1 - k]
-        r = _update_contact(c, block, cols, w, local, block_start, col_start, w_start,
-                            row_start, width, diagonal_tangent, lower, mu, exact, gamma, x,
-                            local_passes, y, new)
+        r = _visit(c, block, cols, w, local, block_start, col_start, w_start, row_start,
+                   width, diagonal_tangent, lower, mu, exact, gamma, x, local_passes, y, new)
+        if r > worst:
+            worst = r
+    return np.sqrt(worst)
+
+
+@njit(cache=True, error_model="numpy")
+def sweep_spheres(order, forward, block, cols, local, block_start, col_start, row_start, lower,
+                  gamma, x):
+    """`sweep` for a problem whose every contact is a 3-row cone block with W = diag(a, b, b)
+    (a 3D exact-cone bed of spheres with friction): the same visits, without the general
+    path, whose mere presence in the loop costs the common case 3x (measured)."""
+    worst = 0.0
+    n = order.shape[0]
+    for k in range(n):
+        c = order[k] if forward else order[n - 1 - k]
+        r = _cone3_update(c, block, cols, local, block_start, col_start, row_start[c], lower,
+                          gamma, x)
         if r > worst:
             worst = r
     return np.sqrt(worst)
@@ -355,10 +403,9 @@ def sweep_coloured(colour_start, order, forward, block, cols, w, local, block_st
         for p in prange(lo, hi):
             y = np.empty(max(max_rows, 3))
             new = np.empty(max(max_rows, 3))
-            found[p - lo] = _update_contact(order[p], block, cols, w, local, block_start,
-                                            col_start, w_start, row_start, width,
-                                            diagonal_tangent, lower, mu, exact, gamma, x,
-                                            local_passes, y, new)
+            found[p - lo] = _visit(order[p], block, cols, w, local, block_start, col_start,
+                                   w_start, row_start, width, diagonal_tangent, lower, mu,
+                                   exact, gamma, x, local_passes, y, new)
         if hi > lo:
             worst = max(worst, found.max())
     return np.sqrt(worst)

@@ -114,13 +114,7 @@ def scale_warm_start(qp, gamma: np.ndarray, x: np.ndarray) -> float:
     landing on a rising floor) are several times what the next step needs: on issue 11's
     shaken bed s = 0.24, and Gauss-Seidel from the scaled start needs 109 sweeps instead of
     396 (155 from zero). At rest s is 1 to 1e-3. Both arrays change in place; returns s."""
-    atg = x + qp.q
-    norm = float(atg @ atg)
-    scale = max((float(qp.q @ atg) + float(qp.lower @ gamma)) / norm, 0.0) if norm > 0 else 0.0
-    gamma *= scale
-    np.multiply(atg, scale, out=x)
-    x -= qp.q
-    return scale
+    return kernels.warm_start_scale(qp.q, x, qp.lower, gamma)
 
 
 class DualSolver:

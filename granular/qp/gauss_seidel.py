@@ -144,12 +144,19 @@ class GaussSeidelSolver:
                                     blocks["width"], qp.lower, qp.q)
         threshold = s.tolerance * v_load
         max_rows = int(np.max(np.diff(qp.row_start)))
+        spheres = exact and max_rows == 3 and bool(np.all(np.diff(qp.row_start) == 3)) \
+            and bool(np.all(blocks["diagonal"]))
         sweeps = 0
         worst = np.inf
         for budget in (s.max_iterations, s.max_iterations * s.retry_factor):
             for _ in range(budget):
                 forward = sweeps % 2 == 0
-                if colour_start is None:
+                if colour_start is None and spheres:
+                    worst = kernels.sweep_spheres(order, forward, blocks["block"],
+                                                  blocks["cols"], blocks["local"],
+                                                  blocks["block_start"], blocks["col_start"],
+                                                  qp.row_start, qp.lower, gamma, x)
+                elif colour_start is None:
                     worst = kernels.sweep(order, forward, *args, gamma, x, s.local_passes,
                                           max_rows)
                 else:
