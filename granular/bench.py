@@ -46,22 +46,23 @@ class _NoSolve:
 def _warm_up(dim, solver_name, cone="polyhedral"):
     """Compile every kernel on a tiny scene so no timing includes numba compilation."""
     model, state = settled_pile(dim, 8 if dim == 2 else 27).build()
-    sim = Simulation(model, state, step_size=1e-3, solver=_make_solver(solver_name),
+    sim = Simulation(model, state, step_size=1e-3,
+                     solver=_make_solver(solver_name, dim=dim, cone=cone),
                      cone=cone)
     sim.run(2)
 
 
-STEP_SOLVERS = (*SOLVERS, "none")
+STEP_SOLVERS = ("auto", *SOLVERS, "none")
 
 
-def _make_solver(name, tolerance=None, max_iterations=None):
-    """A stepper solver by name (or the no-solve stand-in); tolerance or max_iterations None
-    keeps each solver's default."""
+def _make_solver(name, tolerance=None, max_iterations=None, dim=3, cone="exact"):
+    """A stepper solver by name (or the no-solve stand-in; auto: the one qp/auto.py picks
+    for dim and cone); tolerance or max_iterations None keeps each solver's default."""
     if name == "none":
         return _NoSolve()
-    if name not in SOLVERS:
+    if name not in STEP_SOLVERS:
         raise ValueError(f"--solver must be one of: {', '.join(STEP_SOLVERS)} (got {name!r})")
-    return solver_by_name(name, tolerance, max_iterations)
+    return solver_by_name(name, tolerance, max_iterations, dim=dim, cone=cone)
 
 
 def step_benchmark(dim: int = 3, n: int = 1000, steps: int = 5, settle_steps: int = 3,
@@ -73,7 +74,7 @@ def step_benchmark(dim: int = 3, n: int = 1000, steps: int = 5, settle_steps: in
     _warm_up(dim, solver, cone if solver != "none" else "polyhedral")
     model, state = settled_pile(dim, n, friction=friction).build()
     sim = Simulation(model, state, step_size=step_size, cone_facets=cone_facets,
-                     solver=_make_solver(solver, tolerance), cone=cone)
+                     solver=_make_solver(solver, tolerance, dim=dim, cone=cone), cone=cone)
     start = time.perf_counter()
     sim.run(settle_steps)
     settle_seconds = time.perf_counter() - start
@@ -161,9 +162,11 @@ def effects_benchmark(dim: int = 3, n: int = 1000, steps: int = 5, solver: str =
     for effect in (None, *effects):
         # compile the effect's kernels on a tiny pile first
         small, small_state = effect_pile(dim, 8 if dim == 2 else 27, effect).build()
-        Simulation(small, small_state, step_size=step_size, solver=_make_solver(solver)).run(2)
+        Simulation(small, small_state, step_size=step_size,
+                   solver=_make_solver(solver, dim=dim, cone="polyhedral")).run(2)
         model, state = effect_pile(dim, n, effect).build()
-        sim = Simulation(model, state, step_size=step_size, solver=_make_solver(solver))
+        sim = Simulation(model, state, step_size=step_size,
+                         solver=_make_solver(solver, dim=dim, cone="polyhedral"))
         sim.run(3)
         sim.history.clear()
         start = time.perf_counter()
@@ -216,7 +219,7 @@ def _run_step(args):
                                     args.solver, args.cone_facets, cone=args.cone,
                                     tolerance=args.tolerance), args.json)
         return
-    bandwidth = memory_bandwidth()
+    bandwidth = None  # measured once, after the first result's peak RSS
     for solver in args.solver.split(","):
         for phase in (BED_PHASES if args.scene == "both" else (args.scene,)):
             result = bed_step_benchmark(args.n, phase, solver, args.tolerance,
@@ -224,6 +227,7 @@ def _run_step(args):
                                         args.capture_tolerance, args.cache_dir, bandwidth,
                                         log=None if args.json else print,
                                         tile_from=args.tile_from)
+            bandwidth = result["bandwidth_gb_s"] * 1e9
             print_result(result, args.json)
             if not args.json:
                 print()
@@ -341,7 +345,8 @@ SHAKEN_BED_SETTLE = 0.3            # [s] at rest before the drive starts
 SHAKEN_BED_SHAKE = 0.25            # [s] of driving before the "shaken" capture (3.75 shakes:
                                    # the box at its lowest, pushing the bed up hardest)
 BED_PHASES = ("resting", "shaken")
-SHAKEN_BED_VERSION = 1              # in the cache file name: bump when the scene changes
+SHAKEN_BED_VERSION = 2              # in the cache file name: bump when the scene or the
+                                   # warm start changes (2: the 3D tangent basis of 8e824e0)
 
 
 def shaken_bed_simulation(n: int = 1000, solver="dual", tolerance: float | None = None,
@@ -537,7 +542,7 @@ def _read_capture(path: Path) -> dict[str, BedCapture]:
 CONTACT_UPDATE_BYTES = 72 + 16 + 16 + 32 + 48 + 192
 
 
-def memory_bandwidth(megabytes: int = 256, repeats: int = 5) -> float:
+def memory_bandwidth(megabytes: int = 64, repeats: int = 5) -> float:
     """Bytes per second one core moves copying a large array (numpy copy: each byte read
     once and written once, counted twice), best of `repeats`."""
     source = np.ones(megabytes * 2**20 // 8)
@@ -571,7 +576,8 @@ def bed_step_benchmark(n: int = 1000, phase: str = "shaken", solver: str = "dual
         shaken_bed_simulation(250, _make_solver(solver, tolerance, max_iterations)).run(2)
         sim.run(steps)
     hist = sim.history
-    bandwidth = memory_bandwidth() if bandwidth is None else bandwidth
+    peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    bandwidth = memory_bandwidth() if bandwidth is None else bandwidth  # after the peak RSS
 
     def median_ms(field):
         return 1e3 * float(np.median([getattr(s, field) for s in hist]))
@@ -593,13 +599,13 @@ def bed_step_benchmark(n: int = 1000, phase: str = "shaken", solver: str = "dual
         residual=float(np.median([s.residual for s in hist])),
         unsolved_steps=int(sum(not s.solved for s in hist)),
         max_iteration_steps=int(sum(s.status.startswith("max iterations") for s in hist)),
-        ns_per_contact_iteration=1e9 * float(np.median(per_update)),
+        ns_per_contact_iteration=1e9 * float(np.median(per_update)) if max(iterations) else None,
         bandwidth_gb_s=bandwidth / 1e9,
         floor_ns_per_contact_update=1e9 * CONTACT_UPDATE_BYTES / bandwidth,
         buffer_bytes_per_body=buffers / sim.model.body_count,
         buffer_bytes_per_contact=buffers / max(contacts, 1),
-        peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        peak_rss_mb=peak_rss_mb,
     )
-    result["floor_ratio"] = result["ns_per_contact_iteration"] \
-        / result["floor_ns_per_contact_update"]
+    result["floor_ratio"] = None if result["ns_per_contact_iteration"] is None else \
+        result["ns_per_contact_iteration"] / result["floor_ns_per_contact_update"]
     return result
