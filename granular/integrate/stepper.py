@@ -10,6 +10,7 @@ import numpy as np
 from ..contact import ContactFinder, match_previous
 from ..effects import HOOKS, StepContext, effects_for
 from ..effects.coulomb import CoulombFixedPoint
+from ..model import SPEED_LIMIT
 from ..neighbor import CellList
 from ..qp import QPAssembler, OSQPSolver
 from ..qp.assembly import sliding_facets
@@ -191,6 +192,7 @@ class Simulation:
             result = effect.after_solve(ctx, qp, result, self._solve)
         v_new = result.x / self.sqrt_mass
         self._apply_failure_policy(result, v_new, contacts)
+        self._check_bounded(v_new, result.impulse)
         t3 = time.perf_counter()
         self._integrate(v_new)
         for effect in self._hooks["after_step"]:
@@ -305,6 +307,21 @@ class Simulation:
         if self.settings.on_unsolved == "raise":
             raise SimulationError(message)
         warnings.warn(message, RuntimeWarning, stacklevel=3)
+
+    def _check_bounded(self, v_new: np.ndarray, impulse: np.ndarray) -> None:
+        """A step's velocities (rim speed for spins) stay below SPEED_LIMIT and its impulses
+        finite, or the run stops before the state takes them."""
+        model = self.model
+        v = v_new.reshape(model.body_count, model.dof_per_body)
+        speed = np.maximum(np.abs(v[:, :model.dim]).max(axis=1),
+                           np.abs(v[:, model.dim:]).max(axis=1) * model.radius)
+        if speed.max() > SPEED_LIMIT:
+            bad = int(np.argmax(speed))
+            raise SimulationError(f"step {self.step_count}: body {bad} would move at "
+                                  f"{speed[bad]:.3g} m/s, faster than light: the scene has blown "
+                                  f"up (gravity, drive or recovery speed too large?)")
+        if not np.all(np.isfinite(impulse)):
+            raise SimulationError(f"step {self.step_count}: non-finite contact impulse")
 
     def _integrate(self, v_new) -> None:
         """q += h v_new (eq. 14's position update), orientations exactly for constant w."""
