@@ -1,10 +1,14 @@
-"""The `granular` command."""
+"""Command line. Each command group lives in the module that owns it and adds itself here
+through a `register(subparsers)` function; this file only wires them together, and it is the
+one place that wires the runs to their pictures (postprocess): granular itself never imports
+postprocess."""
 from __future__ import annotations
 
 import argparse
 import sys
 
 from . import bench, config, driver, paper, peers, postprocess_cli
+from .errors import UserError
 from .parallel import sweep
 
 # modules with a `register(subparsers)`: top-level commands
@@ -45,12 +49,24 @@ class Parser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
 
 
-class UserError(Exception):
-    """A mistake in what the user asked for: printed as one line, no traceback, exit 2."""
+class Pictures:
+    """What the commands draw their pictures with (postprocess), handed to every command as
+    args.pictures."""
+
+    @staticmethod
+    def run(out):
+        from postprocess import plot_summary
+        return plot_summary(out)
+
+    @staticmethod
+    def comparison(runs, out, config):
+        from postprocess.plots import plot_comparison
+        return plot_comparison(runs, out, config)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="granular", description=DESCRIPTION)
+    parser.set_defaults(pictures=Pictures)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in COMMAND_MODULES:
         module.register(sub)

@@ -1,5 +1,6 @@
-"""`granular run` and `granular resume`: a config becomes a run directory (DESIGN.md):
-config.yaml (resolved), trajectory.h5, vtk/frames.pvd + frames, log.jsonl, checkpoint.npz.
+"""`granular run` and `granular resume`: a config becomes a run directory (docs/design.md,
+"Contracts"): config.yaml (resolved), trajectory.h5, vtk/frames.pvd + frames, log.jsonl,
+checkpoint.npz; `granular run` adds plots/ (drawn by postprocess, wired in by the CLI).
 
 Outputs are flushed at every frame; a checkpoint is written every `output.checkpoint_frames`
 frames, at the end, on Ctrl-C and when a step fails, so nothing a run wrote is lost."""
@@ -168,12 +169,11 @@ def has_intruder(radius: np.ndarray) -> bool:
 
 
 def intruder_headline(trajectory) -> str:
-    """The Brazil-nut observable: when the intruder surfaced (postprocess.rise_time), or
+    """The Brazil-nut observable: when the intruder surfaced (observables.rise_time), or
     that it has not."""
-    import postprocess as pp
-    from postprocess.observables import shake_period
+    from .observables import rise_time, shake_period
 
-    rise = pp.rise_time(trajectory)
+    rise = rise_time(trajectory)
     if not np.isfinite(rise):
         return f"the intruder has not surfaced by t = {trajectory.time[-1]:.4g} s"
     period = shake_period(trajectory)
@@ -184,7 +184,7 @@ def intruder_headline(trajectory) -> str:
 def _summary(out: Path, sim: Simulation, first_step: int, started: float) -> str:
     """One line for the end of a run: the steps this command took and how many were solved,
     its wall time and, for a Brazil-nut scene, the intruder's rise."""
-    from postprocess import load_trajectory
+    from .io.hdf5 import read_trajectory
 
     unsolved = sum(not stats.solved for stats in sim.history)
     solved_text = "all solved" if unsolved == 0 else \
@@ -193,7 +193,7 @@ def _summary(out: Path, sim: Simulation, first_step: int, started: float) -> str
     line = (f"{len(sim.history)} steps{resumed} to t = {sim.state.time:.4g} s, {solved_text}, "
             f"in {time.perf_counter() - started:.1f} s")
     if has_intruder(sim.model.radius):
-        line += "; " + intruder_headline(load_trajectory(out))
+        line += "; " + intruder_headline(read_trajectory(out))
     return line
 
 
@@ -393,11 +393,6 @@ def _advance(config, out: Path, sim: Simulation, identity: str, resume, quiet: b
             except OSError:
                 if not write_failed:
                     raise
-    if output["plots"]:
-        from postprocess import plot_summary
-        pictures = plot_summary(out)
-        if not quiet:
-            print(f"pictures: {', '.join(str(p) for p in pictures)}", file=sys.stderr)
     return out
 
 
@@ -409,7 +404,8 @@ def register(sub) -> None:
                    help="override a config key, e.g. --set run.step_size=0.05 (repeatable)")
     p.add_argument("--quiet", action="store_true",
                    help="print only the run directory: no progress bar, no summary")
-    p.set_defaults(func=lambda args: print(run(args.config, args.out, args.set, args.quiet)))
+    p.set_defaults(func=lambda args: _finish(args, run(args.config, args.out, args.set,
+                                                        args.quiet)))
     p = sub.add_parser("resume", help="continue a run from its checkpoint, or extend a "
                                       "finished one with --set run.duration=SECONDS")
     p.add_argument("directory", help="the run directory")
@@ -417,4 +413,24 @@ def register(sub) -> None:
                    help="a longer duration for the run (the only key a resume can change)")
     p.add_argument("--quiet", action="store_true",
                    help="print only the run directory: no progress bar, no summary")
-    p.set_defaults(func=lambda args: print(resume(args.directory, args.quiet, args.set)))
+    p.set_defaults(func=lambda args: _finish(args, resume(args.directory, args.quiet,
+                                                           args.set)))
+
+
+def _finish(args, out: Path) -> None:
+    """A finished run: its pictures (output.plots; drawn by what the CLI passes in), then its
+    directory on stdout."""
+    config = yaml.safe_load((out / "config.yaml").read_text())
+    if config["output"]["plots"] and config["paper"]["example"] == "none" and \
+            not _pictures_current(out):
+        pictures = args.pictures.run(out)
+        if not args.quiet:
+            print(f"pictures: {', '.join(str(p) for p in pictures)}", file=sys.stderr)
+    print(out)
+
+
+def _pictures_current(out: Path) -> bool:
+    """plots/ was drawn after trajectory.h5 last changed (a resume of a finished run)."""
+    overview, trajectory = out / "plots" / "overview.png", out / "trajectory.h5"
+    return overview.exists() and trajectory.exists() and \
+        overview.stat().st_mtime_ns >= trajectory.stat().st_mtime_ns

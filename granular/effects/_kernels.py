@@ -7,8 +7,6 @@ body_b = -1), normal n from b to a, gap Phi; the lower bound of a row u of eq. (
 import numpy as np
 from numba import njit
 
-from ..qp._kernels import tangent_basis as _tangent_basis
-
 
 @njit(cache=True)
 def pair_values(body_a, body_b, wall, material, wall_material, table, out):
@@ -356,14 +354,14 @@ def cohesion_forces(body_a, body_b, gap, normal, radius, cohesion, cohesion_rang
 
 @njit(cache=True)
 def cylinder_contacts(position, radius, eps, center, axis, cyl_radius, omega, body_a, gap,
-                      normal, key_part, wall_velocity, wall_angular):
+                      normal, cylinder, wall_velocity, wall_angular):
     """Contacts of bodies with cylindrical walls whose inside is the domain (2D: circles).
 
     With d = (x_a - c) less its axial part and rho = |d|: Phi = R - rho - r_a, n = -d / rho
     (towards the axis, into the domain). The wall point at the contact, p = c + R d / rho,
     moves at omega axis x (p - c) (2D: omega (-d_y, d_x) R / rho): a velocity per contact, so
     each contact gets its own row of wall_velocity. wall_angular holds the wall's angular
-    velocity per contact (for rolling rows). key_part[c] = a * Z + z. Returns the count
+    velocity per contact (for rolling rows). cylinder[c] = z. Returns the count
     (> capacity: grow and call again)."""
     n, dim = position.shape
     z_count = cyl_radius.shape[0]
@@ -387,7 +385,7 @@ def cylinder_contacts(position, radius, eps, center, axis, cyl_radius, omega, bo
             if count < capacity:
                 body_a[count] = a
                 gap[count] = phi
-                key_part[count] = a * z_count + z
+                cylinder[count] = z
                 scale = cyl_radius[z] / rho
                 for k in range(dim):
                     normal[count, k] = -dvec[k] / rho
@@ -404,128 +402,3 @@ def cylinder_contacts(position, radius, eps, center, axis, cyl_radius, omega, bo
                         wall_angular[count, k] = omega[z] * axis[z, k]
             count += 1
     return count
-
-
-# ---- rolling resistance: the product cone of sliding and rolling friction ------------------
-@njit(cache=True)
-def count_rows_rolling(mu, mu_r, facets, rolling_facets, row_start):
-    """Rows per contact: (facets if mu > 0 else 1) x (rolling_facets if mu_r > 0 else 1)."""
-    row_start[0] = 0
-    for c in range(mu.shape[0]):
-        sliding = facets if mu[c] > 0.0 else 1
-        rolling = rolling_facets if mu_r[c] > 0.0 else 1
-        row_start[c + 1] = row_start[c] + sliding * rolling
-
-
-@njit(cache=True)
-def fill_csc_rolling(body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
-                     rolling_facets, wall_velocity, wall_angular, inv_sqrt_mass, row_start,
-                     offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
-                     max_recovery):
-    """eq. (16) with rolling resistance: the rows of contact c are the generators of the
-    product of the sliding cone {|f| <= mu gamma_n} and the rolling cone {|tau| <= mu_r
-    gamma_n} (Chrono's NSC rolling friction, mu_r in metres):
-
-        row (k, j):  (n + mu d_k) . v_rel + mu_r rho_j . (w_a - w_b) >= -Phi/h,
-
-    d_k the sliding facets of eq. (16), rho_j = cos(2 pi j / R) t1 + sin(2 pi j / R) t2 the
-    rolling facets in the tangent plane (2D: rho = +-1, the scalar angular velocity, so the
-    2D cone is exact: 2 x 2 rows). The impulse beta_kj of row (k, j) pushes along n, rubs along
-    mu d_k and adds the torque mu_r rho_j on a (-mu_r rho_j on b): the rolling torque is
-    bounded by mu_r gamma_n and opposes the relative rolling. Spinning about n is not resisted.
-    A rolling row lifts a rolling contact by h mu_r |w_rel| per step, as a friction row lifts
-    a sliding one by h mu |v_t| (sec. 5.1); both vanish as h -> 0. Angular columns hold every
-    row of a contact with mu > 0 or mu_r > 0 (explicit zeros where a part is absent), the
-    layout of qp/_kernels.column_layout with that flag. Wall contacts: bound += u . v_wall
-    + mu_r rho_j . w_wall (a rotating drum's angular velocity, zero for planes)."""
-    dim = normal.shape[1]
-    rot = 1 if dim == 2 else 3
-    ndof = dim + rot
-    t1 = np.zeros(3)
-    t2 = np.zeros(3)
-    u = np.zeros(3)
-    ang = np.zeros(3)
-    cos_k = np.cos(2.0 * np.pi * np.arange(facets) / facets)
-    sin_k = np.sin(2.0 * np.pi * np.arange(facets) / facets)
-    cos_j = np.cos(2.0 * np.pi * np.arange(rolling_facets) / rolling_facets)
-    sin_j = np.sin(2.0 * np.pi * np.arange(rolling_facets) / rolling_facets)
-    for c in range(body_a.shape[0]):
-        a = body_a[c]
-        b = body_b[c]
-        _tangent_basis(normal, c, t1, t2)
-        frictional = mu[c] > 0.0
-        rolling = mu_r[c] > 0.0
-        angular = frictional or rolling
-        n_roll = rolling_facets if rolling else 1
-        first_row = row_start[c]
-        rows = row_start[c + 1] - first_row
-        for k in range(rows):
-            r = first_row + k
-            kf = k // n_roll
-            kr = k - kf * n_roll
-            for d in range(dim):
-                u[d] = normal[c, d]
-            for d in range(3):
-                ang[d] = 0.0
-            # sliding part: u = n + mu d_k, angular r_a x u = -R mu (n x d_k) (per unit R)
-            if frictional:
-                for d in range(dim):
-                    u[d] += mu[c] * (cos_k[kf] * t1[d] + sin_k[kf] * t2[d])
-            bound = min(-gap[c] / h, max_recovery)
-            # body a
-            base = a * ndof
-            for d in range(dim):
-                p = col_ptr[base + d] + offset_a[c, 0] + k
-                values[p] = u[d] * inv_sqrt_mass[base + d]
-                if write_pattern:
-                    row_index[p] = r
-            if angular:
-                _angular(ang, dim, frictional, rolling, -radius[a] * mu[c], mu_r[c], cos_k[kf],
-                         sin_k[kf], cos_j[kr], sin_j[kr], t1, t2, 1.0)
-                for d in range(rot):
-                    p = col_ptr[base + dim + d] + offset_a[c, 1] + k
-                    values[p] = ang[d] * inv_sqrt_mass[base + dim + d]
-                    if write_pattern:
-                        row_index[p] = r
-            if b >= 0:
-                base = b * ndof
-                for d in range(dim):
-                    p = col_ptr[base + d] + offset_b[c, 0] + k
-                    values[p] = -u[d] * inv_sqrt_mass[base + d]
-                    if write_pattern:
-                        row_index[p] = r
-                if angular:
-                    _angular(ang, dim, frictional, rolling, -radius[b] * mu[c], mu_r[c],
-                             cos_k[kf], sin_k[kf], cos_j[kr], sin_j[kr], t1, t2, -1.0)
-                    for d in range(rot):
-                        p = col_ptr[base + dim + d] + offset_b[c, 1] + k
-                        values[p] = ang[d] * inv_sqrt_mass[base + dim + d]
-                        if write_pattern:
-                            row_index[p] = r
-            else:
-                w = wall[c]
-                for d in range(dim):
-                    bound += u[d] * wall_velocity[w, d]
-                if rolling:
-                    if dim == 2:
-                        bound += mu_r[c] * cos_j[kr] * wall_angular[w, 0]
-                    else:
-                        for d in range(3):
-                            bound += mu_r[c] * (cos_j[kr] * t1[d] + sin_j[kr] * t2[d]) \
-                                * wall_angular[w, d]
-            lower[r] = bound
-
-
-@njit(cache=True, inline="always")
-def _angular(ang, dim, frictional, rolling, radius_mu, mu_r, ck, sk, cj, sj, t1, t2, sign):
-    """Angular entries of one body for row (k, j): -R mu (n x d_k) (the same sign on both
-    bodies, see qp/_kernels.py) plus sign * mu_r rho_j (+ on a, - on b)."""
-    if dim == 2:
-        ang[0] = radius_mu * ck if frictional else 0.0
-        if rolling:
-            ang[0] += sign * mu_r * cj
-        return
-    for d in range(3):
-        ang[d] = radius_mu * (ck * t2[d] - sk * t1[d]) if frictional else 0.0
-        if rolling:
-            ang[d] += sign * mu_r * (cj * t1[d] + sj * t2[d])

@@ -13,9 +13,8 @@ from ..effects.coulomb import CoulombFixedPoint
 from ..model import SPEED_LIMIT
 from ..neighbor import CellList
 from ..qp import QPAssembler, OSQPSolver
-from ..qp.assembly import sliding_facets
+from ..qp.assembly import sliding_facets, warm_start_impulses
 from ..qp.solver import Solver, SolveStatus
-from ..qp._kernels import map_multipliers
 from . import _kernels
 from .settings import StepSettings
 
@@ -85,36 +84,19 @@ class Simulation:
         if settings.cone not in self.solver.cones:
             raise ValueError(f"solver {self.solver.name!r} cannot solve cone={settings.cone!r}; "
                              f"it supports {self.solver.cones}")
-        self.domain = None
-        if settings.domain is not None:
-            lower, upper = (np.asarray(c, float).reshape(model.dim) for c in settings.domain)
-            if not np.all(upper > lower):
-                raise ValueError(f"domain upper corner {upper.tolist()} must exceed the lower "
-                                 f"corner {lower.tolist()} on every axis")
-            self.domain = (lower, upper)
-        fallback = settings.fallback_solver
-        if fallback == "auto":
-            fallback = None
-            if self.solver.name != "clarabel":
-                from ..qp import ClarabelSolver
-                fallback = ClarabelSolver()
-        self.fallback_solver = fallback
+        self.domain = self._domain_box(model, settings.domain)
+        self.fallback_solver = self._fallback(settings.fallback_solver)
         if settings.friction_model == "coulomb":
             self.solver = CoulombFixedPoint(self.solver)
-            if fallback is not None:
-                self.fallback_solver = CoulombFixedPoint(fallback)
+            if self.fallback_solver is not None:
+                self.fallback_solver = CoulombFixedPoint(self.fallback_solver)
         self.fallbacks = 0  # steps the fallback solver had to solve
         self.cell_list = CellList(model.radius, model.dim)
         self.contact_finder = ContactFinder(model.dim, capacity=max(64, 4 * model.body_count))
         # each hook is called only on the effects that override it (effects/base.py)
         self._hooks = {hook: [e for e in self.effects.values() if type(e).overrides(hook)]
                        for hook in HOOKS}
-        assemblers = [e.rows() for e in self._hooks["rows"]]
-        if len(assemblers) > 1:
-            raise ValueError(f"effects {[e.name for e in self._hooks['rows']]} each bring "
-                             f"their own rows; at most one can")
-        self.assembler = assemblers[0] if assemblers else QPAssembler(
-            model, self.cone_facets, settings.cone, settings.max_recovery_speed)
+        self.assembler = self._assembler()
         self.sqrt_mass = self.assembler.sqrt_mass
         self.mass_diagonal = self.sqrt_mass**2
         self._force = np.zeros(self.assembler.n_vars)
@@ -136,6 +118,35 @@ class Simulation:
     @property
     def epsilon(self) -> float:
         return self.settings.epsilon
+
+    @staticmethod
+    def _domain_box(model, domain):
+        if domain is None:
+            return None
+        lower, upper = (np.asarray(c, float).reshape(model.dim) for c in domain)
+        if not np.all(upper > lower):
+            raise ValueError(f"domain upper corner {upper.tolist()} must exceed the lower "
+                             f"corner {lower.tolist()} on every axis")
+        return lower, upper
+
+    def _fallback(self, fallback):
+        if fallback != "auto":
+            return fallback
+        if self.solver.name == "clarabel":
+            return None
+        from ..qp import ClarabelSolver
+        return ClarabelSolver()
+
+    def _assembler(self) -> QPAssembler:
+        """The QP assembler, with the row family of the effect that brings one (or the
+        cone's)."""
+        families = [e.rows() for e in self._hooks["rows"]]
+        if len(families) > 1:
+            raise ValueError(f"effects {[e.name for e in self._hooks['rows']]} each bring "
+                             f"their own rows; at most one can")
+        return QPAssembler(self.model, self.cone_facets, self.settings.cone,
+                           self.settings.max_recovery_speed,
+                           rows=families[0] if families else None)
 
     @staticmethod
     def _default_epsilon(model) -> float:
@@ -259,10 +270,8 @@ class Simulation:
                                      ctx.wall_velocity, same_pattern)
         for effect in self._hooks["bounds"]:
             effect.bounds(ctx, qp, contacts, free_momentum / self.mass_diagonal)
-        warm_impulse = np.empty(qp.n_rows)
-        map_multipliers(previous_index, self._previous_row_start, self._previous_impulse,
-                        qp.row_start, warm_impulse)
-        return qp, warm_impulse
+        return qp, warm_start_impulses(previous_index, self._previous_row_start,
+                                       self._previous_impulse, qp.row_start)
 
     def _solve(self, qp, warm_x, warm_impulse):
         """The solver, then (a step it leaves unsolved) the fallback solver, which must say so."""

@@ -29,7 +29,7 @@ SWEEP_KEYS = {"base", "parameters", "set", "observables", "out"}
 
 
 def _observables():
-    import postprocess as pp
+    from .. import observables as pp
 
     def final_intruder_height(t):
         return float(pp.intruder_height(t)[-1])
@@ -175,7 +175,7 @@ def run_sweep(path: Path, out: Path | None = None, quiet: bool = True) -> Path |
     import time
 
     from ..driver import progress_bar
-    from postprocess import load_trajectory
+    from ..io.hdf5 import read_trajectory as load_trajectory
 
     sweep = load_sweep(path)
     out = Path(out or sweep["out"] or Path("runs") / f"sweep-{Path(path).stem}")
