@@ -156,10 +156,16 @@ class _PlainDumper(yaml.SafeDumper):
 def progress_bar(total: int, initial: int = 0, quiet: bool = False, unit: str = "step",
                  desc: str | None = None):
     """tqdm's bar on stderr (rate, ETA); off with quiet=True and when stderr is not a
-    terminal, so a log file or a pipe gets no carriage-return lines."""
+    terminal, so a log file or a pipe gets no carriage-return lines. Without tqdm's monitor
+    thread, which every bar, even a disabled one, would start: a process that forks after a
+    run (a test, a peer runner) must not inherit a lock that thread holds."""
     from tqdm import tqdm
-    return tqdm(total=total, initial=initial, unit=unit, desc=desc, file=sys.stderr,
-                disable=True if quiet else None, dynamic_ncols=True, mininterval=0.25)
+
+    class Bar(tqdm):
+        monitor_interval = 0
+
+    return Bar(total=total, initial=initial, unit=unit, desc=desc, file=sys.stderr,
+               disable=True if quiet else None, dynamic_ncols=True, mininterval=0.25)
 
 
 def has_intruder(radius: np.ndarray) -> bool:

@@ -94,3 +94,13 @@ def test_resume_refuses_other_keys_and_a_shorter_duration(tmp_path):
         driver.resume(out, overrides=["run.step_size=0.001"])
     with pytest.raises(ConfigError, match="run.duration: got 0.04; the run .* already reached"):
         driver.resume(out, overrides=["run.duration=0.04"])
+
+
+def test_a_run_leaves_no_thread_behind(tmp_path):
+    """A process that forks after a run (tests do, peer runners may) must not inherit a lock
+    held by a helper thread, such as the monitor thread every tqdm bar starts by default."""
+    import threading
+    before = threading.active_count()
+    driver.run(scene(duration=0.02), tmp_path / "quiet", quiet=True)
+    driver.run(scene(duration=0.02), tmp_path / "loud")
+    assert threading.active_count() == before
