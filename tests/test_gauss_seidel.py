@@ -309,7 +309,9 @@ def test_auto_picks_a_real_solver_and_config_defaults_keep_the_solvers_own():
     from granular.config.loader import load_config
     from granular.driver import make_simulation
     from granular.qp import DualSolver, GaussSeidelSettings, solver_by_name
-    assert solver_by_name("auto", dim=3, cone="exact").name == "gauss_seidel"
+    exact_3d = solver_by_name("auto", dim=3, cone="exact")
+    assert exact_3d.name == "dual" and exact_3d.settings.tolerance == 1e-3
+    assert solver_by_name("auto", dim=3, cone="exact", tolerance=1e-5).settings.tolerance == 1e-5
     assert solver_by_name("auto", dim=3, cone="polyhedral").name == "dual"
     assert solver_by_name("auto", dim=2, cone="exact").name == "dual"
     with pytest.raises(ValueError, match="give dim"):
@@ -322,6 +324,6 @@ def test_auto_picks_a_real_solver_and_config_defaults_keep_the_solvers_own():
     assert config["run"]["solver"]["tolerance"] is None
     model, state = granular.scene.from_config.build_scene(config).build()
     sim = make_simulation(config, model, state)
-    assert isinstance(sim.solver, GaussSeidelSolver)
-    assert sim.solver.settings == GaussSeidelSettings()
+    assert isinstance(sim.solver, DualSolver) and sim.solver.settings.tolerance == 1e-3
+    assert solver_by_name("gauss_seidel").settings == GaussSeidelSettings()
     assert solver_by_name("dual", None, None).settings.tolerance == DualSolver().settings.tolerance

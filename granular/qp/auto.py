@@ -1,29 +1,39 @@
-"""`run.solver.name: auto`: the solver for a scene's dimension, size and cone, by rules
-measured side by side (docs/solvers.md, "Choosing a solver"; `granular bench step` and
-scripts/bench_gauss_seidel.py reproduce the numbers).
+"""`run.solver.name: auto`: the solver for a scene's dimension and cone, by rules measured side
+by side (docs/solvers.md, "Choosing a solver" and "What accuracy costs on the shaken 3D bed";
+`granular bench step` and `granular bench accuracy` reproduce the numbers).
 
-* polyhedral cone (eq. 16), 2D or 3D: the dual solver (APGD). On settled piles of 200 and
-  1000 bodies it took 0.3 / 1.2 ms a step in 2D (OSQP 6.1 / 31.8 ms, Gauss-Seidel 0.8 /
-  13.9 ms) and 15.5 / 175 ms in 3D (OSQP 56 / 763 ms, Gauss-Seidel 21 / 180 ms: the eight
-  nearly parallel facet rows of a contact make its local solve iterative).
-* exact cone (eq. 18), 3D: Gauss-Seidel, whose local solve on the circular cone is closed
-  form; on issue 11's 1000-sphere bed it needs a few sweeps at rest (docs/solvers.md).
-* exact cone, 2D: the dual solver (the 2D exact cone is the two-facet polyhedral one).
+* polyhedral cone (eq. 16), 2D or 3D: the dual solver (APGD) at its own tolerance. On settled
+  piles of 200 and 1000 bodies it took 0.3 / 1.2 ms a step in 2D (OSQP 6.1 / 31.8 ms,
+  Gauss-Seidel 0.8 / 13.9 ms) and 15.5 / 175 ms in 3D (OSQP 56 / 763 ms, Gauss-Seidel
+  21 / 180 ms: the eight nearly parallel facet rows of a contact make its local solve
+  iterative).
+* exact cone (eq. 18), 2D: the dual solver (the 2D exact cone is the two-facet polyhedral one).
+* exact cone, 3D: the dual solver at relative tolerance 1e-3 unless the config sets one: the
+  knee of the shaken-bed study, where packing fraction, intruder height and penetration are
+  within what a user reads. Gauss-Seidel is 3x cheaper on a resting bed but plateaus near
+  3e-3 once the bed is shaken: it ended a fifth of the study's steps at its sweep cap, and 8
+  of the first 55 steps of the 3D Brazil nut went to the Clarabel fallback, so auto does not
+  choose it; it stays available by name.
 
 The factory returns the chosen solver itself (its name is the real solver's, so log.jsonl
 says which one ran).
 """
 from __future__ import annotations
 
+# the knee tolerance of the dual solver on 3D exact-cone beds (docs/solvers.md)
+EXACT_3D_TOLERANCE = 1e-3
 
-def auto_choice(dim: int, cone: str) -> str:
-    """The solver name `auto` stands for."""
+
+def auto_choice(dim: int, cone: str) -> tuple[str, float | None]:
+    """The solver name `auto` stands for, and the tolerance it uses when the config gives
+    none (None: the solver's own default)."""
     if cone == "exact" and dim == 3:
-        return "gauss_seidel"
-    return "dual"
+        return "dual", EXACT_3D_TOLERANCE
+    return "dual", None
 
 
 def auto_solver(dim: int, cone: str, tolerance: float | None = None,
                 max_iterations: int | None = None):
     from . import solver_by_name
-    return solver_by_name(auto_choice(dim, cone), tolerance, max_iterations)
+    name, knee = auto_choice(dim, cone)
+    return solver_by_name(name, knee if tolerance is None else tolerance, max_iterations)
