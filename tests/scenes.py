@@ -20,6 +20,25 @@ def sliding_on_floor(dim: int, mu: float, v0: float, r: float):
     return scene.build()
 
 
+def resting_columns(dim: int, layers: int, columns: int = 1, r: float = 0.1,
+                    friction: float = 0.5, density: float | None = None):
+    """`columns` columns of `layers` touching bodies (gap 0) on the floor, 3 r apart along x;
+    returns (model, state)."""
+    scene = Scene(dim=dim)
+    material = {} if density is None else {"density": density}
+    scene.add_material("default", friction=friction, **material)
+    for i in range(columns):
+        for k in range(layers):
+            p = np.zeros(dim)
+            p[0] = 3 * r * i
+            p[-1] = r + 2 * r * k
+            scene.add_body(p, r)
+    normal = np.zeros(dim)
+    normal[-1] = 1.0
+    scene.add_plane(np.zeros(dim), normal)
+    return scene.build()
+
+
 def shaken_box_config(vtk: bool = False, **run) -> dict:
     """A 2D config: a large disk and 30 small ones in a box shaken at Gamma = 2; 60 steps,
     a frame every 5 steps, a checkpoint every 2 frames."""

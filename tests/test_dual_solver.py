@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 import granular
-from granular import OSQPSettings, OSQPSolver, Scene, Simulation, SimulationError
+from granular import OSQPSettings, OSQPSolver, Simulation, SimulationError
 from granular.qp import ClarabelSolver, DualSolver, contact_residuals, kkt_residual
+import scenes
 from solver_helpers import Capture, captured_qp, objective
 from scenes import sliding_on_floor
 
@@ -48,18 +49,7 @@ def test_dual_matches_clarabel_on_exact_cone():
 
 def resting_columns(dim, layers=6, columns=3, r=0.1):
     """Columns of touching bodies (gap 0) on a floor: at rest, the same impulses every step."""
-    scene = Scene(dim=dim)
-    scene.add_material("default", friction=0.5)
-    for i in range(columns):
-        for k in range(layers):
-            p = np.zeros(dim)
-            p[0] = 3 * r * i
-            p[-1] = r + 2 * r * k
-            scene.add_body(p, r)
-    normal = np.zeros(dim)
-    normal[-1] = 1.0
-    scene.add_plane(np.zeros(dim), normal)
-    return scene.build()
+    return scenes.resting_columns(dim, layers, columns, r)
 
 
 @pytest.mark.parametrize("dim", [2, 3])

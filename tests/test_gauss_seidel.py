@@ -7,6 +7,7 @@ import pytest
 import granular
 from granular import Scene, Simulation, SimulationError
 from granular.qp import ClarabelSolver, ContactQP, GaussSeidelSolver, contact_residuals
+import scenes
 from solver_helpers import Capture, captured_qp, objective
 from scenes import sliding_on_floor
 
@@ -139,16 +140,7 @@ def test_euclidean_projection_after_a_w_step_is_wrong():
 
 def stack(n_bodies, dim=3, r=0.01, friction=0.5):
     """A column of n touching spheres on a floor."""
-    scene = Scene(dim=dim)
-    scene.add_material("default", friction=friction)
-    for k in range(n_bodies):
-        p = np.zeros(dim)
-        p[-1] = r + 2 * r * k
-        scene.add_body(p, r)
-    normal = np.zeros(dim)
-    normal[-1] = 1.0
-    scene.add_plane(np.zeros(dim), normal)
-    return scene.build()
+    return scenes.resting_columns(dim, n_bodies, 1, r, friction)
 
 
 @pytest.mark.parametrize("cone", ["polyhedral", "exact"])

@@ -4,9 +4,10 @@ runs inside Simulation."""
 import numpy as np
 import pytest
 
-from granular import Scene, Simulation
+from granular import Simulation
 from granular.qp import (ClarabelSolver, ContactQP, DualSolver, InteriorPointSolver,
                          SolveStatus, contact_residuals, solver_by_name)
+import scenes
 from solver_helpers import Capture, captured_qp, objective
 
 
@@ -47,12 +48,7 @@ def test_matches_clarabel_on_captured_steps(dim, cone):
 
 def stack(count, r=0.05, mu=0.5):
     """`count` spheres stacked on a floor, each touching the next (gap 0)."""
-    scene = Scene(dim=3)
-    scene.add_material("default", friction=mu, density=1000.0)
-    for i in range(count):
-        scene.add_body([0.0, 0.0, r + 2 * r * i], r)
-    scene.add_plane([0.0, 0.0, 0.0], [0.0, 0.0, 1.0])
-    return scene.build()
+    return scenes.resting_columns(3, count, 1, r, mu, density=1000.0)
 
 
 def stack_qp(count):
