@@ -182,6 +182,14 @@ def cone_violation(g, row_start, mu, exact):
 
 # ---- APGD ---------------------------------------------------------------------------------
 @njit(cache=True)
+def _copy(source, target):
+    """target[:] = source as a loop: numba compiles a slice assignment between arrays (its
+    broadcasting checks) for about 2 s of a first run, a loop for nothing measurable."""
+    for i in range(target.shape[0]):
+        target[i] = source[i]
+
+
+@njit(cache=True)
 def _evaluate(factored, ptr, index, values, q, lower, gamma, x, g):
     """x (factored form) and the gradient g at gamma."""
     if factored:
@@ -212,7 +220,7 @@ def power_lipschitz(factored, ptr, index, values, n_rows, n_vars, iterations, wo
         else:
             csr_times_plus(ptr, index, values, work_rows, zero_rows, work_rows2)
         estimate = np.sqrt(np.dot(work_rows2, work_rows2))
-        work_rows[:] = work_rows2
+        _copy(work_rows2, work_rows)
     return estimate if estimate > 0.0 else 1.0
 
 
@@ -230,15 +238,15 @@ def apgd(factored, ptr, index, values, q, lower, row_start, mu, exact, gamma, li
     _evaluate(factored, ptr, index, values, q, lower, gamma, x, g)
     residual = natural_map_residual(gamma, g, omega, row_start, mu, exact, euclidean, work)
     best_residual = residual
-    best[:] = gamma
+    _copy(gamma, best)
     best_x_is_current = True
     if residual <= tolerance:
         return 0, residual, lipschitz, True
     L = lipschitz
     theta = 1.0
-    y[:] = gamma
-    x_y[:] = x
-    g_y[:] = g
+    _copy(gamma, y)
+    _copy(x, x_y)
+    _copy(g, g_y)
     iterations = 0
     converged = False
     for it in range(max_iterations):
@@ -273,18 +281,18 @@ def apgd(factored, ptr, index, values, q, lower, row_start, mu, exact, gamma, li
         if s > 0.0:
             restart = True
         # shift: old <- gamma <- candidate
-        gamma_old[:] = gamma
-        gamma[:] = candidate
+        _copy(gamma, gamma_old)
+        _copy(candidate, gamma)
         if factored:
-            x_old[:] = x
-            x[:] = x_c
-        g_old[:] = g
-        g[:] = g_c
+            _copy(x, x_old)
+            _copy(x_c, x)
+        _copy(g, g_old)
+        _copy(g_c, g)
         residual = natural_map_residual(gamma, g, omega, row_start, mu, exact, euclidean,
                                         work)
         if residual < best_residual:
             best_residual = residual
-            best[:] = gamma
+            _copy(gamma, best)
             best_x_is_current = True
         else:
             best_x_is_current = False
@@ -293,9 +301,9 @@ def apgd(factored, ptr, index, values, q, lower, row_start, mu, exact, gamma, li
             break
         if restart:
             theta_new = 1.0
-            y[:] = gamma
-            x_y[:] = x
-            g_y[:] = g
+            _copy(gamma, y)
+            _copy(x, x_y)
+            _copy(g, g_y)
         else:
             for i in range(n):
                 y[i] = gamma[i] + momentum * (gamma[i] - gamma_old[i])
@@ -306,6 +314,6 @@ def apgd(factored, ptr, index, values, q, lower, row_start, mu, exact, gamma, li
         theta = theta_new
         L *= 0.9
     if not best_x_is_current:
-        gamma[:] = best
+        _copy(best, gamma)
         _evaluate(factored, ptr, index, values, q, lower, gamma, x, g)
     return iterations, best_residual, L, converged
