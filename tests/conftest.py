@@ -5,6 +5,10 @@ import pytest
 def pytest_addoption(parser):
     parser.addoption("--full", action="store_true", default=False,
                      help="run slow/hard tests at full size instead of the CI size")
+    parser.addoption("--solver", default=None,
+                     help="the solver of every Simulation built without one in the tests "
+                          "marked hard (auto, osqp, dual, clarabel, gauss_seidel, "
+                          "interior_point; default: the Simulation's own, OSQP)")
 
 
 @pytest.fixture
@@ -15,3 +19,16 @@ def full_size(request) -> bool:
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(autouse=True)
+def hard_case_solver(request, monkeypatch):
+    """`pytest -m hard --solver NAME`: the hard cases with another solver than OSQP."""
+    name = request.config.getoption("--solver")
+    if name is None or request.node.get_closest_marker("hard") is None:
+        return
+    from granular import Simulation
+    from granular.qp import solver_by_name
+    solver_by_name(name, dim=3)     # an unknown name fails here, before any test runs
+    monkeypatch.setattr(Simulation, "default_solver", staticmethod(
+        lambda model, settings: solver_by_name(name, dim=model.dim, cone=settings.cone)))

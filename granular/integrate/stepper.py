@@ -60,8 +60,15 @@ class Simulation:
 
     The stepper's settings are a StepSettings (integrate/settings.py): given whole
     (settings=), or as its fields: Simulation(model, state, 1e-3, epsilon=5e-4, cone="exact").
-    solver: a Solver (qp/solver.py); default OSQPSolver().
+    solver: a Solver (qp/solver.py); default `default_solver` (OSQPSolver()).
     """
+
+    @staticmethod
+    def default_solver(model, settings: StepSettings) -> Solver:
+        """The solver of a Simulation given none: OSQP, whose 1e-6 tolerance the Python API's
+        users and the tests' figures assume (the config's default is `auto`). The test suite's
+        `--solver NAME` replaces it to run the hard cases with every solver."""
+        return OSQPSolver()
 
     def __init__(self, model, state, step_size: float | None = None, solver=None,
                  settings: StepSettings | None = None, **options):
@@ -77,7 +84,7 @@ class Simulation:
         self.settings = settings
         self.effects = effects_for(model, settings)
         self.cone_facets = sliding_facets(model, settings.cone_facets)
-        self.solver = solver or OSQPSolver()
+        self.solver = solver or self.default_solver(model, settings)
         if not isinstance(self.solver, Solver):
             raise TypeError(f"solver {self.solver!r} lacks the Solver protocol's name, cones, "
                             f"solve and reset (granular/qp/solver.py)")
