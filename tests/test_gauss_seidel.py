@@ -51,12 +51,11 @@ def one_contact_qp(block, lower, q, mu):
 
 def sphere_pair_block(rng, dim):
     """The exact-cone rows [n; t1; t2] of two spheres (radii, masses random), mass-scaled as
-    in qp/_kernels.exact_rows: W = B B^T = diag(a, b, b), b = a (1 + m R^2 / I) summed."""
+    in qp/_kernels.exact_row: W = B B^T = diag(a, b, b), b = a (1 + m R^2 / I) summed."""
     from granular.qp._kernels import tangent_basis
     normal = rng.normal(size=(1, dim))
     normal /= np.linalg.norm(normal)
-    t1, t2 = np.zeros(3), np.zeros(3)
-    tangent_basis(normal, 0, t1, t2)
+    t1, t2 = (np.array(t) for t in tangent_basis(normal, 0)[1:])
     n = normal[0]
     rot = 1 if dim == 2 else 3
     ndof = dim + rot
@@ -267,8 +266,7 @@ def test_tangent_basis_stays_put_near_axes():
             normals /= np.linalg.norm(normals, axis=1)[:, None]
             first = np.zeros((200, 3))
             for c in range(200):
-                t1, t2 = np.zeros(3), np.zeros(3)
-                tangent_basis(normals, c, t1, t2)
+                t1, t2 = (np.array(t) for t in tangent_basis(normals, c)[1:])
                 first[c] = t1
                 assert abs(t1 @ normals[c]) < 1e-12 and abs(t2 @ normals[c]) < 1e-12
                 assert np.cross(normals[c], t1) @ t2 == pytest.approx(1.0)

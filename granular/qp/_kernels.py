@@ -4,10 +4,17 @@ one writer.
 A row family says which rows one contact has and what each row is: its direction on the two
 bodies and whether its bound carries the gap. POLYHEDRAL is eq. (16), EXACT the circular cone
 of eq. (18), ROLLING eq. (16) times a rolling cone (effects/rolling.py). `layout` counts every
-contact's rows and places them in the CSC columns; `write_rows` calls the family's row kernel
-(`polyhedral_rows`, `exact_rows`, `rolling_rows`: one contact's rows into a small block) and
-writes the block into the CSC arrays and the bounds. A new family is one more row kernel, one
-more id, and one more branch in `_rows_of` and in `write_rows`.
+contact's rows and places them in the CSC columns; `write_rows` runs the family's writer: the
+one row writer `_write_rows` compiled with the family's row kernel (`polyhedral_row`,
+`exact_row`, `rolling_row`: row k of a contact as numbers, from its normal and tangents as
+numbers). A family compiles on its first use only: a scene without rolling never compiles
+the rolling rows. A new family is one more row kernel, one more id, one more branch in
+`_rows_of` and one more writer in `_WRITERS`.
+
+Row kernels return values, not rows written into a scratch block: a contact's rows stored in
+an array that the writer read back were 1.2-2x slower than the kernels before the families
+(a store to the block may alias any input array, so every input was loaded again); as
+numbers they stay in registers (scripts/bench_assembly.py measures both).
 
 Polyhedral rows: for contact j and facet k, u_jk = n_j + mu_j d_jk with
 d_jk = cos(2 pi k / m) t1 + sin(2 pi k / m) t2 (in 2D m = 2: d = +-t, the exact cone).
@@ -31,34 +38,31 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
-def tangent_basis(normal, c, t1, t2):
-    """Orthonormal tangents of contact c. 3D: t1 = e x n / |e x n| with e the axis after
-    (cyclically) the one along which n is largest, t2 = n x t1. Well conditioned (|e x n|^2
-    >= 1/2), and the same basis while a normal wanders near an axis: the basis only changes
-    where two components of n are equal and largest (45 degrees between axes). (Choosing e
-    as the axis along which n is smallest flipped t1 by 90 degrees whenever noise swapped
-    the two small components of a near-axis normal, e.g. every few steps for 1% of a resting
-    pile's contacts, so the warm start's tangential impulses pointed the wrong way.)"""
-    dim = normal.shape[1]
-    if dim == 2:
-        t1[0] = -normal[c, 1]
-        t1[1] = normal[c, 0]
-        return
+def tangent_basis(normal, c):
+    """(n, t1, t2) of contact c as 3-tuples (2D: third components 0, t1 = n turned by +90
+    degrees, t2 = 0). 3D: t1 = e x n / |e x n| with e the axis after (cyclically) the one
+    along which n is largest, t2 = n x t1. Well conditioned (|e x n|^2 >= 1/2), and the same
+    basis while a normal wanders near an axis: the basis only changes where two components of
+    n are equal and largest (45 degrees between axes). (Choosing e as the axis along which n
+    is smallest flipped t1 by 90 degrees whenever noise swapped the two small components of a
+    near-axis normal, e.g. every few steps for 1% of a resting pile's contacts, so the warm
+    start's tangential impulses pointed the wrong way.)"""
+    if normal.shape[1] == 2:
+        nx, ny = normal[c, 0], normal[c, 1]
+        return (nx, ny, 0.0), (-ny, nx, 0.0), (0.0, 0.0, 0.0)
     nx, ny, nz = normal[c, 0], normal[c, 1], normal[c, 2]
     ax, ay, az = abs(nx), abs(ny), abs(nz)
     if az >= ax and az >= ay:      # z largest, e = x: e x n = (0, -nz, ny)
-        t1[0], t1[1], t1[2] = 0.0, -nz, ny
+        e0, e1, e2 = 0.0, -nz, ny
     elif ax >= ay:                 # x largest, e = y: e x n = (nz, 0, -nx)
-        t1[0], t1[1], t1[2] = nz, 0.0, -nx
+        e0, e1, e2 = nz, 0.0, -nx
     else:                          # y largest, e = z: e x n = (-ny, nx, 0)
-        t1[0], t1[1], t1[2] = -ny, nx, 0.0
-    s = np.sqrt(t1[0] ** 2 + t1[1] ** 2 + t1[2] ** 2)
-    t1[0] /= s
-    t1[1] /= s
-    t1[2] /= s
-    t2[0] = ny * t1[2] - nz * t1[1]
-    t2[1] = nz * t1[0] - nx * t1[2]
-    t2[2] = nx * t1[1] - ny * t1[0]
+        e0, e1, e2 = -ny, nx, 0.0
+    s = np.sqrt(e0 ** 2 + e1 ** 2 + e2 ** 2)
+    e0 /= s
+    e1 /= s
+    e2 /= s
+    return (nx, ny, nz), (e0, e1, e2), (ny * e2 - nz * e1, nz * e0 - nx * e2, nx * e1 - ny * e0)
 
 
 POLYHEDRAL = 0   # eq. (16): facets rows u = n + mu d_k per frictional contact
@@ -118,44 +122,36 @@ def layout(family, body_a, body_b, mu, mu_r, facets, rolling_facets, n_bodies, d
             col_ptr[j + 1] = col_ptr[j] + (linear_count[i] if d < dim else angular_count[i])
 
 
-# A contact's rows, as a row kernel yields them: block[k] = [u (3) | the rotational entries
-# of body a (3) | of body b (3) | spin (3) | 1 if the bound carries the gap, else 0].
-U, ANG_A, ANG_B, SPIN, GAP = 0, 3, 6, 9, 12
-BLOCK_WIDTH = 13
+# A row as a row kernel returns it: (u, rotational entries on body a, on body b, spin, whether
+# its bound carries the gap), the vectors as 3-tuples (2D: the first one or two entries count).
+ZERO = (0.0, 0.0, 0.0)
 
 
 @njit(cache=True, inline="always")
-def polyhedral_rows(c, normal, mu, t1, t2, cos_k, sin_k, radius_a, radius_b, block):
-    """The rows of contact c in eq. (16): u_k = n + mu d_k, and on the rotations of body a
+def polyhedral_row(k, dim, n, t1, t2, mu, mu_r, radius_a, radius_b, cos_k, sin_k, cos_j,
+                   sin_j):
+    """Row k of a contact in eq. (16): u_k = n + mu d_k, and on the rotations of body a
     r_a x u = -R_a mu (n x d_k), of body b -r_b x u = -R_b mu (n x d_k) (module docstring),
-    with n x t1 = t2 and n x t2 = -t1 (2D: the scalar n x t = 1). Frictionless: one row
-    u = n, no rotational entries. Every row carries the gap. Returns the row count."""
-    dim = normal.shape[1]
-    if mu[c] <= 0.0:
-        for d in range(dim):
-            block[0, U + d] = normal[c, d]
-        block[0, GAP] = 1.0
-        return 1
-    lever_a = radius_a * mu[c]
-    lever_b = radius_b * mu[c]
-    for k in range(cos_k.shape[0]):
-        for d in range(dim):
-            block[k, U + d] = normal[c, d] + mu[c] * (cos_k[k] * t1[d] + sin_k[k] * t2[d])
-        if dim == 2:
-            block[k, ANG_A] = -lever_a * cos_k[k]
-            block[k, ANG_B] = -lever_b * cos_k[k]
-        else:
-            for d in range(3):
-                nxd = cos_k[k] * t2[d] - sin_k[k] * t1[d]
-                block[k, ANG_A + d] = -lever_a * nxd
-                block[k, ANG_B + d] = -lever_b * nxd
-        block[k, GAP] = 1.0
-    return cos_k.shape[0]
+    with n x t1 = t2 and n x t2 = -t1 (2D: the scalar n x t = 1). Frictionless: the one row
+    u = n, no rotational entries. Every row carries the gap."""
+    if mu <= 0.0:
+        return n, ZERO, ZERO, ZERO, True
+    ck = cos_k[k]
+    sk = sin_k[k]
+    u = (n[0] + mu * (ck * t1[0] + sk * t2[0]), n[1] + mu * (ck * t1[1] + sk * t2[1]),
+         n[2] + mu * (ck * t1[2] + sk * t2[2]))
+    lever_a = radius_a * mu
+    lever_b = radius_b * mu
+    if dim == 2:
+        return u, (-lever_a * ck, 0.0, 0.0), (-lever_b * ck, 0.0, 0.0), ZERO, True
+    nxd = (ck * t2[0] - sk * t1[0], ck * t2[1] - sk * t1[1], ck * t2[2] - sk * t1[2])
+    return (u, (-lever_a * nxd[0], -lever_a * nxd[1], -lever_a * nxd[2]),
+            (-lever_b * nxd[0], -lever_b * nxd[1], -lever_b * nxd[2]), ZERO, True)
 
 
 @njit(cache=True, inline="always")
-def exact_rows(c, normal, mu, t1, t2, radius_a, radius_b, block):
-    """The rows of contact c in the exact circular cone (eq. 18): [n; t1; t2] ([n; t] in 2D),
+def exact_row(k, dim, n, t1, t2, mu, mu_r, radius_a, radius_b, cos_k, sin_k, cos_j, sin_j):
+    """Row k of a contact in the exact circular cone (eq. 18): [n; t1; t2] ([n; t] in 2D),
     [n] alone when mu = 0.
 
     With B the block of contact c and y = B x - lower, eq. (18) reads y in K_mu* =
@@ -164,145 +160,183 @@ def exact_rows(c, normal, mu, t1, t2, radius_a, radius_b, block):
     n + mu (cos_k t1 + sin_k t2) of this block: the polyhedral cone is the inscribed one.
     Angular entries r_a x u = -R_a n x u: zero for u = n (explicit zeros keep one layout),
     -R t2 for u = t1 and +R t1 for u = t2 (n x t1 = t2, n x t2 = -t1; 2D: n x t = 1).
-    Only the normal row's bound carries the gap. Returns the row count."""
-    dim = normal.shape[1]
-    rot = 1 if dim == 2 else 3
-    rows = dim if mu[c] > 0.0 else 1
-    for k in range(rows):
-        for d in range(dim):
-            block[k, U + d] = normal[c, d] if k == 0 else (t1[d] if k == 1 else t2[d])
-        for d in range(rot):
-            if k == 0:
-                nxu = 0.0
-            elif k == 1:
-                nxu = 1.0 if dim == 2 else t2[d]
-            else:
-                nxu = -t1[d]
-            block[k, ANG_A + d] = -radius_a * nxu
-            block[k, ANG_B + d] = -radius_b * nxu
-        block[k, GAP] = 1.0 if k == 0 else 0.0
-    return rows
+    Only the normal row's bound carries the gap."""
+    if k == 0:
+        u, nxu = n, ZERO
+    elif k == 1:
+        u, nxu = t1, ((1.0, 0.0, 0.0) if dim == 2 else t2)
+    else:
+        u, nxu = t2, (-t1[0], -t1[1], -t1[2])
+    return (u, (-radius_a * nxu[0], -radius_a * nxu[1], -radius_a * nxu[2]),
+            (-radius_b * nxu[0], -radius_b * nxu[1], -radius_b * nxu[2]), ZERO, k == 0)
 
 
 @njit(cache=True, inline="always")
-def rolling_rows(c, normal, mu, mu_r, t1, t2, cos_k, sin_k, cos_j, sin_j, radius_a, radius_b,
-                 block):
-    """The rows (k, j) of contact c in the product of the sliding cone {|f| <= mu gamma_n}
+def rolling_row(k, dim, n, t1, t2, mu, mu_r, radius_a, radius_b, cos_k, sin_k, cos_j, sin_j):
+    """Row (i, j) = k of a contact in the product of the sliding cone {|f| <= mu gamma_n}
     and the rolling cone {|tau| <= mu_r gamma_n} (Chrono's NSC rolling friction, mu_r in
     metres):
 
-        (n + mu d_k) . v_rel + mu_r rho_j . (w_a - w_b) >= -Phi/h,
+        (n + mu d_i) . v_rel + mu_r rho_j . (w_a - w_b) >= -Phi/h,
 
-    d_k the sliding facets of eq. (16), rho_j = cos(2 pi j / R) t1 + sin(2 pi j / R) t2 the
+    d_i the sliding facets of eq. (16), rho_j = cos(2 pi j / R) t1 + sin(2 pi j / R) t2 the
     rolling facets in the tangent plane (2D: rho = +-1, the scalar angular velocity, so the
-    2D cone is exact: 2 x 2 rows). The impulse beta_kj of row (k, j) pushes along n, rubs along
-    mu d_k and adds the torque mu_r rho_j on a (-mu_r rho_j on b): the rolling torque is
+    2D cone is exact: 2 x 2 rows). The impulse beta_ij of row (i, j) pushes along n, rubs along
+    mu d_i and adds the torque mu_r rho_j on a (-mu_r rho_j on b): the rolling torque is
     bounded by mu_r gamma_n and opposes the relative rolling. Spinning about n is not resisted.
     A rolling row lifts a rolling contact by h mu_r |w_rel| per step, as a friction row lifts
     a sliding one by h mu |v_t| (sec. 5.1); both vanish as h -> 0. Rows of a contact with
     mu > 0 or mu_r > 0 all have rotational entries (explicit zeros where a part is absent).
     spin = mu_r rho_j: a wall contact's bound gains spin . w_wall (a rotating drum's angular
-    velocity; zero for planes). Rows (k, j) are ordered k-major. Returns the row count."""
-    dim = normal.shape[1]
-    rot = 1 if dim == 2 else 3
-    sliding = polyhedral_rows(c, normal, mu, t1, t2, cos_k, sin_k, radius_a, radius_b, block)
-    n_roll = cos_j.shape[0] if mu_r[c] > 0.0 else 1
-    # spread the sliding rows k to rows (k, j), last first so no row is overwritten unread
-    for k in range(sliding - 1, -1, -1):
-        for j in range(n_roll - 1, -1, -1):
-            row = k * n_roll + j
-            for e in range(BLOCK_WIDTH):
-                block[row, e] = block[k, e]
-            if mu[c] <= 0.0:
-                for d in range(rot):
-                    block[row, ANG_A + d] = 0.0
-                    block[row, ANG_B + d] = 0.0
-            for d in range(rot):
-                block[row, SPIN + d] = 0.0
-            if mu_r[c] > 0.0:
-                for d in range(rot):
-                    spin = mu_r[c] * cos_j[j] if dim == 2 \
-                        else mu_r[c] * (cos_j[j] * t1[d] + sin_j[j] * t2[d])
-                    block[row, SPIN + d] = spin
-                    block[row, ANG_A + d] += spin
-                    block[row, ANG_B + d] -= spin
-    return sliding * n_roll
+    velocity; zero for planes). Rows (i, j) are ordered i-major: k = i R + j."""
+    rolling = cos_j.shape[0] if mu_r > 0.0 else 1
+    i = k // rolling
+    j = k - i * rolling         # not k % rolling: Python's modulo is slower (sign fix-ups)
+    u, ang_a, ang_b, _, carries_gap = polyhedral_row(i, dim, n, t1, t2, mu, mu_r, radius_a,
+                                                     radius_b, cos_k, sin_k, cos_j, sin_j)
+    if mu_r <= 0.0:
+        return u, ang_a, ang_b, ZERO, carries_gap
+    if dim == 2:
+        spin = (mu_r * cos_j[j], 0.0, 0.0)
+    else:
+        spin = (mu_r * (cos_j[j] * t1[0] + sin_j[j] * t2[0]),
+                mu_r * (cos_j[j] * t1[1] + sin_j[j] * t2[1]),
+                mu_r * (cos_j[j] * t1[2] + sin_j[j] * t2[2]))
+    return (u, (ang_a[0] + spin[0], ang_a[1] + spin[1], ang_a[2] + spin[2]),
+            (ang_b[0] - spin[0], ang_b[1] - spin[1], ang_b[2] - spin[2]), spin, carries_gap)
 
 
 @njit(cache=True, inline="always")
-def _write_body(base, linear_offset, angular_offset, r, sign, block, k, first, angular, dim,
+def _directions(m):
+    """cos and sin of 2 pi k / m for k < m: a polyhedral cone's facet directions."""
+    cos_k = np.empty(m)
+    sin_k = np.empty(m)
+    for k in range(m):
+        angle = 2.0 * np.pi * k / m
+        cos_k[k] = np.cos(angle)
+        sin_k[k] = np.sin(angle)
+    return cos_k, sin_k
+
+
+@njit(cache=True, inline="always")
+def _write_body(base, linear_offset, angular_offset, r, sign, u, rotational, angular, dim,
                 ndof, col_ptr, inv_sqrt_mass, write_pattern, row_index, values):
     """One body's entries of row r: sign * u on its translations, its rotational entries
-    (block[k, first:]) on its rotations."""
+    on its rotations."""
     for d in range(dim):
         p = col_ptr[base + d] + linear_offset
-        values[p] = sign * block[k, U + d] * inv_sqrt_mass[base + d]
+        values[p] = sign * u[d] * inv_sqrt_mass[base + d]
         if write_pattern:
             row_index[p] = r
     if angular:
         for d in range(ndof - dim):
             p = col_ptr[base + dim + d] + angular_offset
-            values[p] = block[k, first + d] * inv_sqrt_mass[base + dim + d]
+            values[p] = rotational[d] * inv_sqrt_mass[base + dim + d]
             if write_pattern:
                 row_index[p] = r
 
 
-@njit(cache=True)
-def write_rows(family, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
-               rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start, angular,
-               offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
-               max_recovery):
+@njit(inline="always")
+def _write_rows(row, spins, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
+                rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start, angular,
+                offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
+                max_recovery):
     """Values (and, unless the pattern is reused, row indices) of A in CSC, and the bounds,
-    for the rows of `family` in the layout of `layout`: the one writer of every row family.
+    for the rows that the row kernel `row` gives, in the layout of `layout`: the one writer
+    of every row family, inlined into each family's writer (below): a dispatcher passed to a
+kernel that is not inlined makes the caller uncachable.
 
     Entry of row k of contact c in column j of body a sits at col_ptr[j] + offset_a[c] + k:
     straight into place, no intermediate CSR. Bound of a row: min(-Phi/h, max_recovery) when
-    the row carries the gap (eq. 16; eq. 18: the normal row), plus u . v_wall (and
-    spin . w_wall) for a wall contact.
+    the row carries the gap (eq. 16; eq. 18: the normal row), plus u . v_wall (and, for a
+    family with spins, spin . w_wall) for a wall contact.
     """
     dim = normal.shape[1]
     rot = 1 if dim == 2 else 3
     ndof = dim + rot
-    t1 = np.zeros(3)
-    t2 = np.zeros(3)
-    block = np.zeros((max(facets, 1) * max(rolling_facets, 1), BLOCK_WIDTH))
-    cos_k = np.cos(2.0 * np.pi * np.arange(facets) / facets)
-    sin_k = np.sin(2.0 * np.pi * np.arange(facets) / facets)
-    cos_j = np.cos(2.0 * np.pi * np.arange(rolling_facets) / rolling_facets)
-    sin_j = np.sin(2.0 * np.pi * np.arange(rolling_facets) / rolling_facets)
-    spins = family == ROLLING
+    cos_k, sin_k = _directions(facets)
+    cos_j, sin_j = _directions(rolling_facets)
     for c in range(body_a.shape[0]):
         a = body_a[c]
         b = body_b[c]
+        radius_a = radius[a]
         radius_b = radius[b] if b >= 0 else 0.0
-        tangent_basis(normal, c, t1, t2)
-        if family == POLYHEDRAL:
-            polyhedral_rows(c, normal, mu, t1, t2, cos_k, sin_k, radius[a], radius_b, block)
-        elif family == EXACT:
-            exact_rows(c, normal, mu, t1, t2, radius[a], radius_b, block)
-        else:
-            rolling_rows(c, normal, mu, mu_r, t1, t2, cos_k, sin_k, cos_j, sin_j, radius[a],
-                         radius_b, block)
+        n, t1, t2 = tangent_basis(normal, c)
+        mu_c = mu[c]
+        mu_r_c = mu_r[c] if spins else 0.0
         first_row = row_start[c]
         for k in range(row_start[c + 1] - first_row):
             r = first_row + k
-            _write_body(a * ndof, offset_a[c, 0] + k, offset_a[c, 1] + k, r, 1.0, block, k,
-                        ANG_A, angular[c], dim, ndof, col_ptr, inv_sqrt_mass, write_pattern,
+            u, ang_a, ang_b, spin, carries_gap = row(k, dim, n, t1, t2, mu_c, mu_r_c,
+                                                     radius_a, radius_b, cos_k, sin_k,
+                                                     cos_j, sin_j)
+            _write_body(a * ndof, offset_a[c, 0] + k, offset_a[c, 1] + k, r, 1.0, u, ang_a,
+                        angular[c], dim, ndof, col_ptr, inv_sqrt_mass, write_pattern,
                         row_index, values)
             # eq. (16), recovery capped; eq. (18): the normal row only
-            bound = min(-gap[c] / h, max_recovery) if block[k, GAP] > 0.0 else 0.0
+            bound = min(-gap[c] / h, max_recovery) if carries_gap else 0.0
             if b >= 0:
-                _write_body(b * ndof, offset_b[c, 0] + k, offset_b[c, 1] + k, r, -1.0, block,
-                            k, ANG_B, angular[c], dim, ndof, col_ptr, inv_sqrt_mass,
+                _write_body(b * ndof, offset_b[c, 0] + k, offset_b[c, 1] + k, r, -1.0, u,
+                            ang_b, angular[c], dim, ndof, col_ptr, inv_sqrt_mass,
                             write_pattern, row_index, values)
             else:
                 w = wall[c]
                 for d in range(dim):
-                    bound += block[k, U + d] * wall_velocity[w, d]
-                if spins and mu_r[c] > 0.0:
+                    bound += u[d] * wall_velocity[w, d]
+                if mu_r_c > 0.0:
                     for d in range(rot):
-                        bound += block[k, SPIN + d] * wall_spin[w, d]
+                        bound += spin[d] * wall_spin[w, d]
             lower[r] = bound
+
+
+# Each family's writer: the one writer compiled with its row kernel (a kernel per family, so a
+# family is compiled on its first use; the arguments are write_rows').
+@njit(cache=True)
+def _write_polyhedral(body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
+                      rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start,
+                      angular, offset_a, offset_b, col_ptr, write_pattern, row_index, values,
+                      lower, max_recovery):
+    _write_rows(polyhedral_row, False, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h,
+                facets, rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start,
+                angular, offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
+                max_recovery)
+
+
+@njit(cache=True)
+def _write_exact(body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
+                 rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start, angular,
+                 offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
+                 max_recovery):
+    _write_rows(exact_row, False, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h,
+                facets, rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start,
+                angular, offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
+                max_recovery)
+
+
+@njit(cache=True)
+def _write_rolling(body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
+                   rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start, angular,
+                   offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
+                   max_recovery):
+    _write_rows(rolling_row, True, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h,
+                facets, rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start,
+                angular, offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
+                max_recovery)
+
+
+_WRITERS = {POLYHEDRAL: _write_polyhedral, EXACT: _write_exact, ROLLING: _write_rolling}
+
+
+def write_rows(family, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
+               rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start, angular,
+               offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
+               max_recovery):
+    """A and the bounds for the rows of `family` (the arguments of `_write_rows`; mu_r and
+    wall_spin are read by the rolling family only)."""
+    _WRITERS[family](body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
+                     rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start,
+                     angular, offset_a, offset_b, col_ptr, write_pattern, row_index, values,
+                     lower, max_recovery)
 
 
 @njit(cache=True)
