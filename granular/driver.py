@@ -303,103 +303,124 @@ def _catch_up_vtk(vtk, trajectory_path: Path, frames: int) -> None:
             vtk.write_frame(float(f["time"][k]), state, f["walls/point"][k])
 
 
-def _advance(config, out: Path, sim: Simulation, identity: str, resume, quiet: bool) -> Path:
-    run_cfg, output = config["run"], config["output"]
-    h = run_cfg["step_size"]
-    total_steps = _total_steps(run_cfg)
-    frame_steps = max(1, int(round(output["frame_interval"] / h)))
-    model, state = sim.model, sim.state
-    if resume is None:
-        frames_done, steps_done = 0, 0
-    else:
-        frames_done, steps_done = int(resume["frames"]), int(resume["step_count"])
-    trajectory = log = vtk = None
-    try:
-        trajectory = TrajectoryWriter(out / "trajectory.h5", model, h, sim.epsilon, identity,
-                                      frame_count=None if resume is None else frames_done,
-                                      step_count=None if resume is None else steps_done)
-        log = StepLog(out / "log.jsonl", sim.solver.name, keep_steps=steps_done)
-        if output["vtk"]:
-            from .io.vtk import VTKWriter
-            vtk = VTKWriter(out / "vtk", model)
-            if resume is not None:
-                _catch_up_vtk(vtk, out / "trajectory.h5", frames_done)
-    except OSError:
-        for writer in (trajectory, log, vtk):
-            if writer is not None:
-                with contextlib.suppress(OSError):
-                    writer.close()
-        raise
-    writers = [w for w in (trajectory, vtk) if w is not None]
+class _Outputs:
+    """The run directory's writers while a run steps: trajectory.h5, log.jsonl and vtk/,
+    opened together (a resume appends and catches vtk/ up), closed together; frames and
+    checkpoints."""
 
-    # sim.step_count of the last frame, so that a failed step (or a resume that fails again)
-    # does not write one state twice
-    written_at = [sim.step_count if trajectory.last_time == state.time else None]
+    def __init__(self, out: Path, sim: Simulation, identity: str, vtk: bool, resume):
+        self.out, self.sim, self.identity = out, sim, identity
+        frames_done = None if resume is None else int(resume["frames"])
+        steps_done = None if resume is None else int(resume["step_count"])
+        self.trajectory = self.log = self.vtk = None
+        try:
+            self.trajectory = TrajectoryWriter(out / "trajectory.h5", sim.model, sim.step_size,
+                                               sim.epsilon, identity, frame_count=frames_done,
+                                               step_count=steps_done)
+            self.log = StepLog(out / "log.jsonl", sim.solver.name, keep_steps=steps_done or 0)
+            if vtk:
+                from .io.vtk import VTKWriter
+                self.vtk = VTKWriter(out / "vtk", sim.model)
+                if resume is not None:
+                    _catch_up_vtk(self.vtk, out / "trajectory.h5", frames_done)
+        except OSError:
+            self.close(raise_errors=False)
+            raise
+        # sim.step_count of the last frame, so that a failed step (or a resume that fails
+        # again) does not write one state twice
+        self._written_at = sim.step_count if self.trajectory.last_time == sim.state.time \
+            else None
 
-    def write_frame():
-        if written_at[0] == sim.step_count:
+    def add_step(self, stats) -> None:
+        self.trajectory.add_step(stats)
+        self.log.add_step(stats)
+
+    def frame(self) -> None:
+        """The current state as a frame (once per step), and the log flushed with it."""
+        sim = self.sim
+        if self._written_at == sim.step_count:
             return
-        wall_points = model.walls.points_at(state.time)
-        for writer in writers:
-            writer.write_frame(state.time, state, wall_points)
-        log.flush()
-        written_at[0] = sim.step_count
+        wall_points = sim.model.walls.points_at(sim.state.time)
+        for writer in (self.trajectory, self.vtk):
+            if writer is not None:
+                writer.write_frame(sim.state.time, sim.state, wall_points)
+        self.log.flush()
+        self._written_at = sim.step_count
 
-    def checkpoint():
-        write_checkpoint(out, sim, trajectory.frames, identity)
-        sim.reset_solver()
+    def checkpoint(self) -> None:
+        write_checkpoint(self.out, self.sim, self.trajectory.frames, self.identity)
+        self.sim.reset_solver()
 
-    progress = progress_bar(total_steps, sim.step_count, quiet)
-    write_failed = False
-    try:
-        with _StopRequest() as stop:
-            if resume is None:
-                write_frame()
-                checkpoint()
-            while sim.step_count < total_steps:
-                if stop.requested:
-                    raise KeyboardInterrupt
-                try:
-                    stats = sim.step()
-                except SimulationError as error:
-                    write_frame()
-                    checkpoint()
-                    raise SimulationError(
-                        f"{error}; outputs flushed ({trajectory.frames} frames) and the "
-                        f"checkpoint of step {sim.step_count} written in {out}") from None
-                trajectory.add_step(stats)
-                log.add_step(stats)
-                progress.set_postfix_str(f"{stats.contacts} contacts", refresh=False)
-                progress.update()
-                if sim.step_count % frame_steps == 0 or sim.step_count == total_steps:
-                    write_frame()
-                    if (trajectory.frames - 1) % output["checkpoint_frames"] == 0:
-                        checkpoint()
-            checkpoint()
-            trajectory.mark_complete()
-    except OSError as error:
-        write_failed = True
-        raise OutputError(f"{out}: writing the outputs failed at step {sim.step_count} "
-                          f"({error.strerror or error}); the run is incomplete: "
-                          f"trajectory.h5 holds {trajectory.frames} frames and is not marked "
-                          f"complete; make room and continue with `granular resume {out}`") \
-            from None
-    except KeyboardInterrupt:
-        checkpoint()
-        raise RunInterrupted(f"interrupted at step {sim.step_count} (t = {state.time:.6g} s); "
-                             f"checkpoint written; continue with: granular resume {out}") \
-            from None
-    finally:
-        progress.close()
-        for writer in (trajectory, log, vtk):
+    def close(self, raise_errors: bool) -> None:
+        """Every writer closed; a failure to close raises only when raise_errors (after a
+        failed write the first error is the one to report)."""
+        for writer in (self.trajectory, self.log, self.vtk):
             if writer is None:
                 continue
             try:
                 writer.close()
             except OSError:
-                if not write_failed:
+                if raise_errors:
                     raise
+
+
+def _advance(config, out: Path, sim: Simulation, identity: str, resume, quiet: bool) -> Path:
+    """Steps the simulation to run.duration into the run directory; a failed write, a
+    failed step and Ctrl-C each leave a checkpoint to resume from, and say so."""
+    total_steps = _total_steps(config["run"])
+    outputs = _Outputs(out, sim, identity, config["output"]["vtk"], resume)
+    progress = progress_bar(total_steps, sim.step_count, quiet)
+    write_failed = False
+    try:
+        with _StopRequest() as stop:
+            if resume is None:
+                outputs.frame()
+                outputs.checkpoint()
+            _step_to(total_steps, sim, outputs, config["output"], progress, stop)
+            outputs.checkpoint()
+            outputs.trajectory.mark_complete()
+    except OSError as error:
+        write_failed = True
+        raise OutputError(f"{out}: writing the outputs failed at step {sim.step_count} "
+                          f"({error.strerror or error}); the run is incomplete: "
+                          f"trajectory.h5 holds {outputs.trajectory.frames} frames and is not "
+                          f"marked complete; make room and continue with `granular resume "
+                          f"{out}`") from None
+    except KeyboardInterrupt:
+        outputs.checkpoint()
+        raise RunInterrupted(f"interrupted at step {sim.step_count} (t = {sim.state.time:.6g} "
+                             f"s); checkpoint written; continue with: granular resume {out}") \
+            from None
+    finally:
+        progress.close()
+        outputs.close(raise_errors=not write_failed)
     return out
+
+
+def _step_to(total_steps: int, sim: Simulation, outputs: _Outputs, output: dict, progress,
+             stop) -> None:
+    """The step loop: every step logged, a frame every output.frame_interval (and at the
+    end), a checkpoint every output.checkpoint_frames frames; a failed step writes its frame
+    and checkpoint before it raises."""
+    frame_steps = max(1, int(round(output["frame_interval"] / sim.step_size)))
+    while sim.step_count < total_steps:
+        if stop.requested:
+            raise KeyboardInterrupt
+        try:
+            stats = sim.step()
+        except SimulationError as error:
+            outputs.frame()
+            outputs.checkpoint()
+            raise SimulationError(
+                f"{error}; outputs flushed ({outputs.trajectory.frames} frames) and the "
+                f"checkpoint of step {sim.step_count} written in {outputs.out}") from None
+        outputs.add_step(stats)
+        progress.set_postfix_str(f"{stats.contacts} contacts", refresh=False)
+        progress.update()
+        if sim.step_count % frame_steps == 0 or sim.step_count == total_steps:
+            outputs.frame()
+            if (outputs.trajectory.frames - 1) % output["checkpoint_frames"] == 0:
+                outputs.checkpoint()
 
 
 def register(sub) -> None:

@@ -12,6 +12,7 @@ import numpy as np
 
 from . import _kernels
 from .base import Effect
+from .pairs import PairValues
 
 
 class Cohesion(Effect):
@@ -23,20 +24,13 @@ class Cohesion(Effect):
 
     def __init__(self, model, settings):
         super().__init__(model, settings)
-        self.values = np.zeros(64)
+        self.strength = PairValues(model, "cohesion")
         self.active = 0   # cohesive contacts in the last step
 
     def contact_forces(self, ctx, contacts, force: np.ndarray) -> None:
-        c = contacts.count
-        if self.values.shape[0] < c:
-            self.values = np.zeros(2 * c)
-        values = self.values[:c]
         model = self.model
-        wall_material = contacts.wall_material if contacts.wall_material is not None \
-            else model.walls.material
-        _kernels.pair_values(contacts.body_a, contacts.body_b, contacts.wall, model.material,
-                             wall_material, model.cohesion, values)
         self.active = _kernels.cohesion_forces(contacts.body_a, contacts.body_b, contacts.gap,
-                                               contacts.normal, model.radius, values,
+                                               contacts.normal, model.radius,
+                                               self.strength.of(contacts),
                                                model.cohesion_range, force,
                                                model.dof_per_body)

@@ -39,6 +39,7 @@ from ..qp import _dual_kernels
 from ..qp.solver import SolveStatus
 from . import _kernels
 from .base import Effect
+from .pairs import PairValues
 
 
 class Restitution(Effect):
@@ -56,7 +57,8 @@ class Restitution(Effect):
         # the relaxed cone's friction rows act from Phi <= h (a + mu |s|); Coulomb's with the
         # normal row (Phi <= h a)
         self.coulomb = settings.friction_model == "coulomb"
-        self.e = np.zeros(64)
+        self.restitution = PairValues(model, "restitution")
+        self.e = np.zeros(0)  # this step's e per contact (restitution.of)
         self.approach = np.zeros(64)
         self.impacting = np.zeros(64, np.int64)
         self.expanding = np.zeros(64, np.int64)
@@ -67,8 +69,7 @@ class Restitution(Effect):
         self.corrections = 0  # steps whose expansion needed the correction solve
 
     def _grow(self, count):
-        if self.e.shape[0] < count:
-            self.e = np.zeros(2 * count)
+        if self.approach.shape[0] < count:
             self.approach = np.zeros(2 * count)
             self.impacting = np.zeros(2 * count, np.int64)
             self.expanding = np.zeros(2 * count, np.int64)
@@ -80,11 +81,7 @@ class Restitution(Effect):
         max(-Phi/h, 0) (after QPAssembler.assemble; v_free is M^-1 (M v + h f))."""
         c = contacts.count
         self._grow(c)
-        e = self.e[:c]
-        wall_material = contacts.wall_material if contacts.wall_material is not None \
-            else self.model.walls.material
-        _kernels.pair_values(contacts.body_a, contacts.body_b, contacts.wall,
-                             self.model.material, wall_material, self.model.restitution, e)
+        e = self.e = self.restitution.of(contacts)
         v = v_free.reshape(self.model.body_count, -1)
         self._contacts = contacts
         self.bounced = _kernels.impact_bounds(
@@ -110,7 +107,7 @@ class Restitution(Effect):
         _kernels.impact_clusters(self._contacts.body_a, self._contacts.body_b, qp.row_start,
                                  self.impacting[:c], result.impulse, self.exact,
                                  self.model.body_count, self.root, expanding)
-        _kernels.expansion_coefficients(qp.row_start, self.e[:c], expanding,
+        _kernels.expansion_coefficients(qp.row_start, self.e, expanding,
                                         self.approach[:c], self.raised[:c], after, self.exact,
                                         share)
         # a first expansion with all of that impulse's friction, to see where the slip goes

@@ -17,8 +17,8 @@ import numpy as np
 
 from ..qp import _kernels as qp_kernels
 from ..qp.assembly import PolyhedralRows, sliding_facets
-from . import _kernels
 from .base import Effect
+from .pairs import PairValues
 
 
 class RollingResistance(Effect):
@@ -53,19 +53,11 @@ class RollingRows(PolyhedralRows):
         super().__init__(facets)
         self.model = model
         self.rolling_facets = int(rolling_facets)
-        self._mu_r = np.zeros(64)
+        self.mu_r = PairValues(model, "rolling_friction")
         self._no_spin = np.zeros((max(model.walls.count, 1), 3))
 
     def contact_data(self, contacts, wall_count: int):
-        c = contacts.count
-        if self._mu_r.shape[0] < c:
-            self._mu_r = np.zeros(2 * c)
-        mu_r = self._mu_r[:c]
-        model = self.model
-        wall_material = contacts.wall_material if contacts.wall_material is not None \
-            else model.walls.material
-        _kernels.pair_values(contacts.body_a, contacts.body_b, contacts.wall, model.material,
-                             wall_material, model.rolling_friction, mu_r)
+        mu_r = self.mu_r.of(contacts)
         wall_spin = contacts.wall_angular_velocity
         if wall_spin is None:
             if self._no_spin.shape[0] < wall_count:

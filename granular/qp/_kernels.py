@@ -237,10 +237,7 @@ def _write_body(base, linear_offset, angular_offset, r, sign, u, rotational, ang
 
 
 @njit(inline="always")
-def _write_rows(row, spins, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
-                rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start, angular,
-                offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
-                max_recovery):
+def _write_rows(row, spins, arguments):
     """Values (and, unless the pattern is reused, row indices) of A in CSC, and the bounds,
     for the rows that the row kernel `row` gives, in the layout of `layout`: the one writer
     of every row family, inlined into each family's writer (below): a dispatcher passed to a
@@ -249,8 +246,11 @@ kernel that is not inlined makes the caller uncachable.
     Entry of row k of contact c in column j of body a sits at col_ptr[j] + offset_a[c] + k:
     straight into place, no intermediate CSR. Bound of a row: min(-Phi/h, max_recovery) when
     the row carries the gap (eq. 16; eq. 18: the normal row), plus u . v_wall (and, for a
-    family with spins, spin . w_wall) for a wall contact.
+    family with spins, spin . w_wall) for a wall contact. `arguments` are write_rows'.
     """
+    (body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets, rolling_facets,
+     wall_velocity, wall_spin, inv_sqrt_mass, row_start, angular, offset_a, offset_b, col_ptr,
+     write_pattern, row_index, values, lower, max_recovery) = arguments
     dim = normal.shape[1]
     rot = 1 if dim == 2 else 3
     ndof = dim + rot
@@ -290,38 +290,20 @@ kernel that is not inlined makes the caller uncachable.
 
 
 # Each family's writer: the one writer compiled with its row kernel (a kernel per family, so a
-# family is compiled on its first use; the arguments are write_rows').
+# family compiles on its first use).
 @njit(cache=True)
-def _write_polyhedral(body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
-                      rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start,
-                      angular, offset_a, offset_b, col_ptr, write_pattern, row_index, values,
-                      lower, max_recovery):
-    _write_rows(polyhedral_row, False, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h,
-                facets, rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start,
-                angular, offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
-                max_recovery)
+def _write_polyhedral(arguments):
+    _write_rows(polyhedral_row, False, arguments)
 
 
 @njit(cache=True)
-def _write_exact(body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
-                 rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start, angular,
-                 offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
-                 max_recovery):
-    _write_rows(exact_row, False, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h,
-                facets, rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start,
-                angular, offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
-                max_recovery)
+def _write_exact(arguments):
+    _write_rows(exact_row, False, arguments)
 
 
 @njit(cache=True)
-def _write_rolling(body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
-                   rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start, angular,
-                   offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
-                   max_recovery):
-    _write_rows(rolling_row, True, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h,
-                facets, rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start,
-                angular, offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
-                max_recovery)
+def _write_rolling(arguments):
+    _write_rows(rolling_row, True, arguments)
 
 
 _WRITERS = {POLYHEDRAL: _write_polyhedral, EXACT: _write_exact, ROLLING: _write_rolling}
@@ -331,12 +313,12 @@ def write_rows(family, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, f
                rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start, angular,
                offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
                max_recovery):
-    """A and the bounds for the rows of `family` (the arguments of `_write_rows`; mu_r and
-    wall_spin are read by the rolling family only)."""
-    _WRITERS[family](body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
-                     rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start,
-                     angular, offset_a, offset_b, col_ptr, write_pattern, row_index, values,
-                     lower, max_recovery)
+    """A and the bounds for the rows of `family` (see `_write_rows`; mu_r and wall_spin are
+    read by the rolling family only)."""
+    _WRITERS[family]((body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
+                      rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start,
+                      angular, offset_a, offset_b, col_ptr, write_pattern, row_index, values,
+                      lower, max_recovery))
 
 
 @njit(cache=True)
