@@ -1,4 +1,7 @@
 """QP assembly against a dense reference, and optimality of the OSQP solution."""
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 from scipy.optimize import minimize
@@ -107,3 +110,19 @@ def test_solver_object_reused_while_contact_set_is_unchanged():
     assert sim.solver.setups == sum(setups)
     first, later = sim.history[0].iterations, np.mean([s.iterations for s in sim.history[10:]])
     assert later <= first
+
+
+def test_a_scene_compiles_only_its_own_row_family():
+    """A first run compiles the kernels its scene calls (numba compiles on the first call):
+    a 2D pile on the polyhedral cone compiles the polyhedral writer, never the exact cone's or
+    the rolling one's. In a fresh process, since this one may have run the others."""
+    code = ("from granular.scene import settled_pile\n"
+            "from granular.integrate import Simulation\n"
+            "from granular.qp import _kernels\n"
+            "model, state = settled_pile(2, 20).build()\n"
+            "Simulation(model, state, step_size=1e-3).run(2)\n"
+            "print(*(len(w.signatures) for w in (_kernels._write_polyhedral, "
+            "_kernels._write_exact, _kernels._write_rolling)))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.split() == ["1", "0", "0"]

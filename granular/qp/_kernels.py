@@ -14,7 +14,8 @@ the rolling rows. A new family is one more row kernel, one more id, one more bra
 Row kernels return values, not rows written into a scratch block: a contact's rows stored in
 an array that the writer read back were 1.2-2x slower than the kernels before the families
 (a store to the block may alias any input array, so every input was loaded again); as
-numbers they stay in registers (scripts/bench_assembly.py measures both).
+numbers they stay in registers, and assembly is faster than before the families
+(scripts/bench_assembly.py compares with any earlier revision).
 
 Polyhedral rows: for contact j and facet k, u_jk = n_j + mu_j d_jk with
 d_jk = cos(2 pi k / m) t1 + sin(2 pi k / m) t2 (in 2D m = 2: d = +-t, the exact cone).
