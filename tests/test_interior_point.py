@@ -1,10 +1,12 @@
 """The interior-point solver (qp/interior_point.py) against Clarabel on captured steps, its
 iteration count on tall stacks (against APGD's), degenerate problems, the failure policy, and
 runs inside Simulation."""
+import warnings
+
 import numpy as np
 import pytest
 
-from granular import Simulation
+from granular import Scene, Simulation, SimulationError
 from granular.qp import (ClarabelSolver, ContactQP, DualSolver, InteriorPointSolver,
                          SolveStatus, contact_residuals, solver_by_name)
 import scenes
@@ -125,6 +127,53 @@ def test_squeezed_rows_are_infeasible():
     result = InteriorPointSolver().solve(qp, np.zeros(1), np.zeros(2))
     assert result.status is SolveStatus.INFEASIBLE
     assert not result.solved and "Farkas" in result.detail
+
+
+@pytest.mark.parametrize("shortfall", [1e-9, 1e-7, 1e-6, 1e-5, 1e-3])
+def test_rows_short_of_feasible_are_solved_within_the_tolerance_or_proved_infeasible(
+        shortfall):
+    """x >= 1 and x <= 1 - shortfall (v_ref = 1, tolerance 1e-6): short by less than the
+    tolerance, x = 1 - shortfall / 2 misses each row by half of it, so the solve ends SOLVED
+    with residual <= 1e-6; short by more, INFEASIBLE, never "solved". (Before the
+    certificate was checked against the tolerance, 1e-5 and 1e-3 ended "solved" with
+    residual 0: the multipliers had grown along the Farkas ray until gamma - omega g
+    rounded to gamma.) The scene: a column jammed in a channel its own width, whose rows a
+    step solved to tolerance leaves a hair short of feasible."""
+    qp = one_variable_qp([1.0, -1.0], [1.0, -1.0 + shortfall], q=-0.5)
+    result = InteriorPointSolver().solve(qp, np.zeros(1), np.zeros(2))
+    if shortfall <= 1e-6:
+        assert result.status is SolveStatus.SOLVED and result.residual <= 1e-6
+        assert 1.0 - shortfall - 1e-6 <= result.x[0] <= 1.0 + 1e-6
+    else:
+        assert result.status is SolveStatus.INFEASIBLE and "Farkas" in result.detail
+
+
+def test_jammed_column_step_is_never_called_infeasible_below_the_tolerance():
+    """Two disks in a channel exactly their width, the top one overlapping the bottom one
+    by `overlap`: with wall friction no disk can move, so the rows ask for a separation
+    speed overlap / h that no velocity gives. Below the tolerance (1e-6 x v_ref, v_ref =
+    g h ~ 0.1 m/s) that is no infeasibility; well above it, it is."""
+    h, r = 0.01, 0.05
+
+    def first_step(overlap):
+        scene = Scene(dim=2)
+        scene.add_material("default", friction=0.5, density=1000.0)
+        scene.add_body([0.0, r], r)
+        scene.add_body([0.0, 3 * r - overlap], r)
+        scene.add_box([-r, 0.0], [r, 1.0], open_top=True)
+        model, state = scene.build()
+        return Simulation(model, state, h, solver=InteriorPointSolver())
+
+    for overlap, infeasible in ((1e-11, False), (1e-9, False), (1e-5, True)):
+        sim = first_step(overlap)
+        if infeasible:
+            with pytest.raises(SimulationError, match="cannot all hold"):
+                sim.step()
+        else:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")   # 1e-9 is 0.9 x the tolerance: may stall
+                stats = sim.step()
+            assert not stats.status.startswith("infeasible")
 
 
 def test_iteration_cap_is_retried_once_then_reported():

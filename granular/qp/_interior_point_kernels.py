@@ -459,9 +459,33 @@ def initial_point(ptr, index, values, q, lower, d, cone_start, bbt, chol, block_
 
 
 @njit(cache=True)
+def _farkas_verified(lower, d, z, q, x, velocity_bound, threshold):
+    """Whether z proves the rows infeasible by more than the tolerance (Farkas' lemma for
+    cones): gamma = D z lies in the Coulomb cones, so for every x and every k in K*,
+    gamma.(A x - l - k) <= |A^T gamma| |x| - l.gamma, and every velocity with
+    |x| <= velocity_bound misses K* by at least
+        (l.gamma - |A^T gamma| velocity_bound) / |gamma|   (2-norm over the rows, m/s).
+    Believed only when that exceeds sqrt(rows) x threshold: then no x that small reaches
+    the tolerance. A ray that merely grows (rows a hair short of feasible, as a column
+    jammed between walls exactly its width leaves them after a step solved to tolerance)
+    proves nothing and is not believed. A^T gamma = x + q since x is kept exactly."""
+    n = z.shape[0]
+    lg, gg, xq = 0.0, 0.0, 0.0
+    for i in range(n):
+        lg += d[i] * lower[i] * z[i]
+        gg += (d[i] * z[i]) ** 2
+    if not lg > 0.0:
+        return False
+    for j in range(x.shape[0]):
+        xq += (x[j] + q[j]) ** 2
+    miss = (lg - np.sqrt(xq) * velocity_bound) / np.sqrt(gg)
+    return miss > np.sqrt(n) * threshold
+
+
+@njit(cache=True)
 def interior_point(ptr, index, values, q, lower, d, cone_start, bbt, chol, block_start,
                    block_offset, cone_of_row, eta, row_start, mu, exact, omega, threshold,
-                   matrix_norm, max_iterations, cg_factor, cg_max_iterations, rows, cols):
+                   velocity_bound, max_iterations, cg_factor, cg_max_iterations, rows, cols):
     """Mehrotra predictor-corrector from the interior point (s, z) in rows[S], rows[Z] until
     the natural-map residual of (gamma, g) is at most `threshold` (velocity units; computed
     as contact_residuals does). The CG tolerance of each Newton system is cg_factor times
@@ -490,15 +514,7 @@ def interior_point(ptr, index, values, q, lower, d, cone_start, bbt, chol, block
             break
         for i in range(n):
             rp[i] = d[i] * g[i] - s[i]
-        # Farkas: z in Q with B^T z = x + q ~ 0 and b.z > 0 proves that no x has Bx - b in Q
-        bz, bb, xq = 0.0, 0.0, 0.0
-        for i in range(n):
-            bz += d[i] * lower[i] * z[i]
-            bb += (d[i] * lower[i]) ** 2
-        x = cols[X]
-        for j in range(x.shape[0]):
-            xq += (x[j] + q[j]) ** 2
-        if bz > 0.0 and np.sqrt(xq * bb) < 1e-9 * bz * matrix_norm:
+        if _farkas_verified(lower, d, z, q, cols[X], velocity_bound, threshold):
             return it, INFEASIBLE, residual, cg_total
         gap = _dot(s, z) / cones
         if not nt_scaling(s, z, cone_start, wbar, eta, lam):

@@ -15,8 +15,12 @@ Failure policy: a solve that misses the tolerance within max_iterations goes on 
 stopped for retry_factor times as many; if it still misses, or its residual stops falling (no
 10% gain in 10 iterations: more would not help), the result is MAX_ITERATIONS with the
 residual reached. A Farkas certificate (impulses in the cones that do no work on the
-bodies but would on the bounds) ends the solve as INFEASIBLE; a breakdown (an iterate leaving
-the cones' interior, a non-finite number) as FAILED. It never prints.
+bodies but would on the bounds) ends the solve as INFEASIBLE once it proves that every
+velocity of physical size misses the rows by more than the tolerance (kernels'
+_farkas_verified): rows short of feasible by less, as a column jammed in a channel its own
+width leaves them after a step solved to tolerance, are solved to the tolerance or end at
+MAX_ITERATIONS, never INFEASIBLE. A breakdown (an iterate leaving the cones' interior, a
+non-finite number) ends it as FAILED. It never prints.
 """
 from __future__ import annotations
 
@@ -102,6 +106,15 @@ def _cone_layout(qp, exact, mu):
     return d, np.ascontiguousarray(cone_start, np.int64), cone_of_row, block_offset
 
 
+def _velocity_bound(qp, row_norms_squared) -> float:
+    """|x| of no physical answer exceeds this: ten times what the free flight and the
+    largest separation the bounds ask for, through the stiffest row, take (the radius within
+    which a Farkas certificate must rule out every velocity before it is believed)."""
+    positive = row_norms_squared[row_norms_squared > 0.0]
+    weakest = float(np.sqrt(positive.min())) if positive.size else 1.0
+    return 10.0 * (float(np.linalg.norm(qp.q)) + float(np.linalg.norm(qp.lower)) / weakest)
+
+
 class InteriorPointSolver:
     """Primal-dual interior point with a matrix-free PCG inner solve, on eq. (16) or (18).
     `Simulation(model, state, h, solver=InteriorPointSolver(), cone="exact")`."""
@@ -140,7 +153,7 @@ class InteriorPointSolver:
         row_norms_squared(qp.col_ptr, qp.row_index, qp.values, n_rows, work)
         diagonal = d * d * work
         theta = float(diagonal.mean()) if diagonal.max(initial=0.0) > 0.0 else 1.0
-        matrix_norm = float(np.sqrt(diagonal.max(initial=0.0))) or 1.0
+        velocity_bound = _velocity_bound(qp, work)
         omega = residual_scale_omega(qp, work)
         v_ref = _reference_velocity(qp, work)
         threshold = s.tolerance * v_ref
@@ -152,7 +165,8 @@ class InteriorPointSolver:
             return kernels.interior_point(
                 qp.col_ptr, qp.row_index, qp.values, qp.q, qp.lower, d, cone_start, bbt, chol,
                 row_start, block_offset, cone_of_row, eta, row_start, mu, exact, omega,
-                threshold, matrix_norm, budget, s.cg_factor, s.cg_max_iterations, rows, cols)
+                threshold, velocity_bound, budget, s.cg_factor, s.cg_max_iterations, rows,
+                cols)
 
         iterations, cg_total, code = 0, 0, kernels.MAX_ITERATIONS
         if warm:
