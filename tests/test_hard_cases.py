@@ -4,6 +4,17 @@ Every test is marked `hard`. By default (CI) each runs at a small size; `pytest 
 runs the sizes the issue names (10^4 steps for the stacks, 10^4 spheres for the dense pile).
 The figures each test prints (`-s`) are the ones quoted in the README's Robustness section.
 
+`pytest -m hard --solver NAME` runs them with another solver than OSQP (tests/conftest.py).
+A bound that is about stability (energy never grows, nothing tunnels or explodes, every step
+solved or said to be unsolved) is the same for every solver. A bound that is about accuracy
+(a penetration, a drift, a speed at rest) was written for OSQP (tolerance 1e-6 on
+x = M^(1/2) v, then polished to the exact active set) and Clarabel (1e-8); a solver that
+stops at a relative natural-map residual (dual, interior_point, gauss_seidel: qp/solver.py)
+promises velocities to tolerance x v_ref, v_ref the step's reference speed (the largest
+bound or free-flight approach speed of its rows), so `speed_error(sim, v_ref)` adds that to
+the bound, and h x that per step to a position bound. The accuracy bounds thus stay as tight
+as they were for OSQP.
+
 The Painleve rod with mu = 5/3 starting in contact is tests/test_paper.py
 (test_painleve_rod_high_friction_stays_bounded_and_every_step_is_solved and the sweep over
 angles and step sizes); here only the variant sliding INTO contact is added.
@@ -53,6 +64,28 @@ def run_checked(sim, steps):
 
 def min_gap(history):
     return min(s.min_gap for s in history)
+
+
+# solvers whose tolerance holds the velocities to within 1e-6 absolute (OSQP, polished) or
+# tighter (Clarabel): the accuracy bounds below were written for them
+REFERENCE_SOLVERS = ("osqp", "clarabel")
+# solvers that prove a QP infeasible (a Farkas certificate); APGD and Gauss-Seidel cannot and
+# stop at their iteration cap instead, leaving the step unsolved (and said so)
+PROVE_INFEASIBILITY = ("osqp", "clarabel", "interior_point")
+
+
+def solver_name(sim) -> str:
+    return sim.solver.name
+
+
+def speed_error(sim, v_ref: float) -> float:
+    """The velocity error (m/s) the running solver's tolerance allows on a step whose
+    reference speed is v_ref: 0 for the reference solvers (the bounds assume them), else
+    its relative tolerance x v_ref (module docstring)."""
+    if solver_name(sim) in REFERENCE_SOLVERS:
+        return 0.0
+    solver = getattr(sim.solver, "inner", sim.solver)      # under the Coulomb fixed point
+    return float(solver.settings.tolerance) * v_ref
 
 
 # ---- Painleve: high friction sliding into contact --------------------------------------------
@@ -399,7 +432,8 @@ def test_fast_body_does_not_tunnel_into_a_wall(dim):
         gaps = []
         sim.run(20, callback=lambda s, _: gaps.append(s.state.position[0, 0] - r))
         results[adaptive] = (min(gaps), float(np.abs(state.velocity).max()))
-    assert results[True][0] > -1e-9 and results[True][1] < 1e-5 * speed
+    penetration_allowed = 1e-9 + h * speed_error(sim, speed)
+    assert results[True][0] > -penetration_allowed and results[True][1] < 1e-5 * speed
     assert results[False][0] < -0.02 and results[False][1] > 50.0
     report(f"fast impact on a wall {dim}D", speed=speed, eps_over_h=0.0125 / h,
            penetration_adaptive=-results[True][0], penetration_fixed_eps=-results[False][0],
@@ -434,12 +468,15 @@ STEP_SIZES = [1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 0.1, 0.5]
 def test_step_size_extremes_column_rests_and_ball_lands(h):
     """A 5-disk column at rest and a ball dropped from 25 cm onto a floor, from h = 1e-6 to
     h = 0.5 s: every step solved, nothing sinks, the ball comes to rest on the floor."""
-    model, state = column(2, count=5)
+    count = 5
+    model, state = column(2, count=count)
     sim = Simulation(model, state, h)
     start = state.position.copy()
     run_checked(sim, 200)
     drift = float(np.abs(state.position - start).max())
-    assert drift < 1e-8
+    # at rest v_ref is the free fall of one step, g h; each of the column's contacts may be
+    # off by h x the velocity error
+    assert drift < 1e-8 + count * h * speed_error(sim, G * h)
     scene = Scene(dim=2)
     scene.add_body([0.0, 0.3], 0.05)
     scene.add_plane([0.0, 0.0], [0.0, 1.0])
@@ -447,10 +484,12 @@ def test_step_size_extremes_column_rests_and_ball_lands(h):
     sim = Simulation(model, state, h)
     steps = int(min(1.0 / h, 2000))
     history = run_checked(sim, steps)
-    assert min(s.min_gap for s in history) > -1e-9
+    impact = np.sqrt(2 * G * 0.25)
+    assert min(s.min_gap for s in history) > -1e-9 - h * speed_error(sim, impact)
     if h * steps >= 0.3:
-        assert state.position[0, 1] == pytest.approx(0.05, abs=1e-9)
-        assert abs(state.velocity[0, 1]) < 1e-9
+        resting = speed_error(sim, G * h)
+        assert state.position[0, 1] == pytest.approx(0.05, abs=1e-9 + h * resting)
+        assert abs(state.velocity[0, 1]) < 1e-9 + resting
 
 
 def test_what_breaks_first_at_large_h_is_the_sliding_lift():
@@ -502,9 +541,11 @@ def test_body_exactly_on_a_wall_stays_exactly():
     scene.add_body([0.3, 0.0, 0.0], 0.0, mass=1.0)      # a point mass on the floor
     scene.add_plane([0, 0, 0], [0, 0, 1])
     model, state = scene.build()
-    sim = Simulation(model, state, 1e-3)
+    h = 1e-3
+    sim = Simulation(model, state, h)
     run_checked(sim, 100)
-    np.testing.assert_allclose(state.position[:, 2], [0.05, 0.0], atol=1e-12)
+    np.testing.assert_allclose(state.position[:, 2], [0.05, 0.0],
+                               atol=1e-12 + h * speed_error(sim, G * h))
 
 
 def test_zero_size_and_too_narrow_boxes_are_clear_errors():
@@ -521,6 +562,13 @@ def test_zero_size_and_too_narrow_boxes_are_clear_errors():
     scene.add_box([-0.05, 0.0], [0.05, 2.0], open_top=True)
     model, state = scene.build()
     sim = Simulation(model, state, 1e-3)
+    if sim.solver.name not in PROVE_INFEASIBILITY:
+        # the solver stops at its iteration cap: the step is unsolved and says so, and the
+        # fallback (Clarabel) proves the rows infeasible, which stops the run
+        with pytest.warns(RuntimeWarning, match="QP not solved"):
+            assert not sim.step().solved
+        model, state = scene.build()
+        sim = Simulation(model, state, 1e-3, fallback_solver="auto")
     with pytest.raises(SimulationError, match="cannot all hold.*body 0 with wall"):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
