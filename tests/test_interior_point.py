@@ -176,6 +176,34 @@ def test_jammed_column_step_is_never_called_infeasible_below_the_tolerance():
             assert not stats.status.startswith("infeasible")
 
 
+def test_open_contacts_get_no_impulse_and_separating_spheres_keep_the_cap():
+    """Two spheres overlapping by half a radius, no gravity, recovery capped at 0.2 m/s: they
+    separate at the cap and then fly apart inside the contact margin. An interior-point
+    iterate pushes on every contact (impulses strictly inside the cones), so the open pair's
+    solve to tolerance (v_ref = eps / h ~ 12 m/s there) pushed by ~5e-7 m/s a step, always
+    outwards: 0.20007 m/s after 190 steps. Open contacts now end with zero impulse and the
+    speed stays at the cap to the tolerance's 1e-6."""
+    r, cap = 0.05, 0.2
+    scene = Scene(dim=3, gravity=np.zeros(3))
+    scene.add_material("default", friction=0.5, density=1000.0)
+    scene.add_body([0.0, 0.0, 0.5], r)
+    scene.add_body([1.5 * r, 0.0, 0.5], r)
+    model, state = scene.build()
+    solver = InteriorPointSolver()
+    solve, results = solver.solve, []
+    solver.solve = lambda *problem: results.append(solve(*problem)) or results[-1]
+    sim = Simulation(model, state, 1e-3, max_recovery_speed=cap, solver=solver)
+    speeds, open_impulses = [], []
+    for _ in range(300):
+        stats = sim.step()
+        speeds.append(float(np.linalg.norm(state.velocity, axis=1).max()))
+        if stats.contacts and stats.min_gap > 0.0:
+            open_impulses.append(float(np.abs(results[-1].impulse).max()))
+    assert all(s.solved for s in sim.history)
+    assert open_impulses and max(open_impulses) == 0.0
+    assert max(speeds) <= cap * (1 + 1e-6)
+
+
 def test_iteration_cap_is_retried_once_then_reported():
     qp, warm_x, _, _ = captured_qp(3, cone="exact")
     solver = InteriorPointSolver(tolerance=1e-10, max_iterations=2, retry_factor=2)

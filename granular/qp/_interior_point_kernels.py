@@ -417,6 +417,37 @@ def _balance(s, z, cone_start, s_floor, z_floor):
 
 
 @njit(cache=True)
+def drop_open_impulses(ptr, index, values, q, lower, d, row_start, exact, threshold, rows,
+                       cols):
+    """Zero the impulses z of the contacts that the velocity x(z) opens faster than the
+    threshold (g_n > threshold: complementarity wants no impulse there), then recompute
+    gamma, x, g. An interior-point iterate pushes on every contact (z strictly inside the
+    cones), by up to the tolerance on the open ones; the pushes all point the same way, so
+    on two spheres separating at the recovery cap 0.2 m/s they added 1e-5 m/s over 190
+    steps (5e-8 relative residual per step). Returns how many contacts it zeroed."""
+    z, g = rows[Z], rows[G]
+    _slack(ptr, index, values, q, lower, d, rows, cols)
+    dropped = 0
+    for c in range(row_start.shape[0] - 1):
+        r0, r1 = row_start[c], row_start[c + 1]
+        if exact:
+            opened = g[r0] > threshold
+        else:
+            opened = True
+            for i in range(r0, r1):
+                opened = opened and g[i] > threshold
+        if opened:
+            nonzero = False
+            for i in range(r0, r1):
+                nonzero = nonzero or z[i] != 0.0
+                z[i] = 0.0
+            dropped += nonzero
+    if dropped:
+        _slack(ptr, index, values, q, lower, d, rows, cols)
+    return dropped
+
+
+@njit(cache=True)
 def initial_point(ptr, index, values, q, lower, d, cone_start, bbt, chol, block_start,
                   block_offset, cone_of_row, eta, theta, warm, s_floor, cg_tolerance,
                   cg_max_iterations, rows, cols):

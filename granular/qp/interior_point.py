@@ -185,6 +185,18 @@ class InteriorPointSolver:
                 cg_total += cg
                 if code != kernels.MAX_ITERATIONS:
                     break
+        if code == kernels.CONVERGED:
+            # the barrier's pushes on open contacts go; kept if the residual stays in tolerance
+            kept = rows[kernels.DZA]
+            kept[:] = rows[kernels.Z]
+            if kernels.drop_open_impulses(qp.col_ptr, qp.row_index, qp.values, qp.q, qp.lower,
+                                          d, row_start, exact, threshold, rows, cols):
+                _, cleaned, clean_residual, _ = iterate(0)
+                if cleaned == kernels.CONVERGED:
+                    residual = clean_residual
+                else:
+                    rows[kernels.Z][:] = kept
+                    iterate(0)
         self.last_cg_iterations = int(cg_total)
         status = _STATUS[code]
         x = cols[kernels.X].copy()
