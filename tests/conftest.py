@@ -9,6 +9,8 @@ def pytest_addoption(parser):
                      help="the solver of every Simulation built without one in the tests "
                           "marked hard (auto, osqp, dual, clarabel, gauss_seidel, "
                           "interior_point; default: the Simulation's own, OSQP)")
+    parser.addoption("--tolerance", type=float, default=None,
+                     help="with --solver: that solver's tolerance (default: its own)")
 
 
 @pytest.fixture
@@ -25,10 +27,12 @@ def rng():
 def hard_case_solver(request, monkeypatch):
     """`pytest -m hard --solver NAME`: the hard cases with another solver than OSQP."""
     name = request.config.getoption("--solver")
+    tolerance = request.config.getoption("--tolerance")
     if name is None or request.node.get_closest_marker("hard") is None:
         return
     from granular import Simulation
     from granular.qp import solver_by_name
     solver_by_name(name, dim=3)     # an unknown name fails here, before any test runs
     monkeypatch.setattr(Simulation, "default_solver", staticmethod(
-        lambda model, settings: solver_by_name(name, dim=model.dim, cone=settings.cone)))
+        lambda model, settings: solver_by_name(name, tolerance, dim=model.dim,
+                                               cone=settings.cone)))

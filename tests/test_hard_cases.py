@@ -88,6 +88,12 @@ def speed_error(sim, v_ref: float) -> float:
     return float(solver.settings.tolerance) * v_ref
 
 
+def fall_speed(state) -> float:
+    """The fastest a body of a settling pile moves: free fall over the pile's height."""
+    height = state.position[:, -1]
+    return float(np.sqrt(2 * G * (height.max() - height.min())))
+
+
 # ---- Painleve: high friction sliding into contact --------------------------------------------
 @pytest.mark.parametrize("h", [1e-2, 1e-3])
 def test_painleve_rod_sliding_into_contact(h):
@@ -162,9 +168,11 @@ def test_tall_stack_stays_at_rest(name, full_size):
     report(f"stack {name} ({model.body_count} bodies, {steps} steps, h=1e-3)",
            top_drift_m=drift, max_kinetic_energy_J=max(energy),
            penetration_m=float(-min(min_gap(sim.history), 0.0)))
-    assert drift < 1e-7 * R_STACK / 0.05 * 10        # 1e-6 m for r = 5 cm
-    assert max(energy) < 1e-9 * potential_scale
-    assert min_gap(sim.history) > -1e-7
+    # at rest v_ref is one step's free fall, g h (module docstring)
+    error = speed_error(sim, G * 1e-3)
+    assert drift < 1e-7 * R_STACK / 0.05 * 10 + model.body_count * 1e-3 * error  # 1e-6 m
+    assert max(energy) < 1e-9 * potential_scale + 0.5 * model.mass.sum() * error**2
+    assert min_gap(sim.history) > -1e-7 - 1e-3 * error
 
 
 # ---- large mass ratios -----------------------------------------------------------------------
@@ -205,8 +213,10 @@ def test_mass_ratio_body_on_a_bed(ratio, full_size):
            max_iterations=max(s.iterations for s in history))
     # OSQP's tolerance 1e-6 is on x = M^(1/2) v: a light body's velocity is known to
     # 1e-6 / sqrt(m)
-    assert abs(sink) < 1e-6 and speed < 1e-6 / np.sqrt(model.mass.min())
-    assert min_gap(history) > -1e-6 * max(ratio, 1.0) ** 0.5 * 1e-2
+    error = speed_error(sim, G * 1e-3)
+    assert abs(sink) < 1e-6 + 4 * 1e-3 * error
+    assert speed < 1e-6 / np.sqrt(model.mass.min()) + error
+    assert min_gap(history) > -1e-6 * max(ratio, 1.0) ** 0.5 * 1e-2 - 1e-3 * error
 
 
 def test_size_ratio_10_intruder_in_a_dense_bed(full_size):
@@ -234,7 +244,7 @@ def test_size_ratio_10_intruder_in_a_dense_bed(full_size):
     # the square-lattice bed gives way under it (it rearranges, as it would), but the
     # intruder never reaches the floor and nothing gains energy
     assert bottom > 4 * r
-    assert min_gap(history) > -1e-6
+    assert min_gap(history) > -1e-6 - 1e-3 * speed_error(sim, np.sqrt(2 * G * 0.01))
     assert sim.kinetic_energy() < 0.05 * model.mass[intruder] * G * big
 
 
@@ -268,16 +278,17 @@ def test_dense_pile_mu_1_settles_then_shaken(full_size):
            max_speed_shaken=speed, wall_peak_speed=wall_speed,
            penetration_m=float(-min(min_gap(history), 0.0)),
            max_iterations=max(s.iterations for s in history))
-    assert min_gap(history) > -1e-6 * r * 100
+    assert min_gap(history) > -1e-6 * r * 100 - h * speed_error(sim, wall_speed + G * h)
     assert speed < 3 * wall_speed + G * shaking * h
 
 
 def test_zero_friction_pile_settles_with_one_row_per_contact():
     model, state = granular.settled_pile(3, 200, radius=0.01, friction=0.0).build()
     sim = Simulation(model, state, 1e-3)
+    v_ref = fall_speed(state)
     history = run_checked(sim, 200)
     assert all(s.rows == s.contacts for s in history)
-    assert min_gap(history) > -1e-7
+    assert min_gap(history) > -1e-7 - 1e-3 * speed_error(sim, v_ref)
     energy = sim.kinetic_energy()
     report("zero friction pile (200 spheres)", kinetic_energy_end_J=energy,
            penetration_m=float(-min(min_gap(history), 0.0)))
@@ -297,6 +308,7 @@ def test_mixed_friction_per_material():
     scene.add_box([0, 0], [0.4, 1.0], open_top=True, material="glass")
     model, state = scene.build()
     sim = Simulation(model, state, 1e-3)
+    v_ref = fall_speed(state)
     history = run_checked(sim, 300)
     contacts = sim.contacts
     table = model.friction
@@ -304,7 +316,7 @@ def test_mixed_friction_per_material():
                      model.walls.material[np.maximum(contacts.wall, 0)])
     np.testing.assert_array_equal(contacts.mu, table[model.material[contacts.body_a], other])
     assert set(np.round(contacts.mu, 6)) >= {0.0, 0.3, 2.0}
-    assert min_gap(history) > -1e-7
+    assert min_gap(history) > -1e-7 - 1e-3 * speed_error(sim, v_ref)
     report("mixed mu pile (180 disks)", kinetic_energy_end_J=sim.kinetic_energy())
 
 
@@ -405,7 +417,8 @@ def test_bad_generator_pack_separates_without_explosion():
     report("bad generator pack (80 disks)", deepest_initial_overlap_m=initial,
            max_speed_capped=float(capped), cap=cap, max_speed_uncapped=uncapped,
            penetration_end_m=float(-min(final, 0.0)))
-    assert initial > r / 2 and final > -1e-6 and uncapped > 5 * capped
+    assert initial > r / 2 and final > -1e-6 - h * speed_error(sim, cap)
+    assert uncapped > 5 * capped
 
 
 # ---- fast impacts ---------------------------------------------------------------------------
@@ -527,12 +540,15 @@ def test_coincident_centres_separate_vertically(dim):
     up[-1] = 1.0
     scene.add_plane(np.zeros(dim), up)
     model, state = scene.build()
-    sim = Simulation(model, state, 1e-3, max_recovery_speed=1.0)
+    h, cap = 1e-3, 1.0
+    sim = Simulation(model, state, h, max_recovery_speed=cap)
     run_checked(sim, 600)
     # defined behaviour: the normal of coincident centres is the vertical, the pair ends
     # stacked on the floor, one on the other
-    np.testing.assert_allclose(np.sort(state.position[:, -1]), [0.05, 0.15], atol=1e-7)
-    np.testing.assert_allclose(state.position[:, :-1], 0.0, atol=1e-9)
+    error = h * speed_error(sim, cap)
+    np.testing.assert_allclose(np.sort(state.position[:, -1]), [0.05, 0.15],
+                               atol=1e-7 + error)
+    np.testing.assert_allclose(state.position[:, :-1], 0.0, atol=1e-9 + error)
 
 
 def test_body_exactly_on_a_wall_stays_exactly():
