@@ -66,3 +66,29 @@ def interrupt_at(monkeypatch, step_count: int) -> None:
         return original(self)
 
     monkeypatch.setattr(Simulation, "step", step)
+
+
+def drifting_pile(dim: int, per_row: int = 3, r: float = 0.009, drift: float = 1.0):
+    """A lattice of bodies 2.02 r apart (gaps of 0.02 r, all eps-active) resting on the
+    floor of a box, twice as long along x as across, jittered by a fixed seed and all
+    sliding along +x at `drift` m/s into the far wall 3 r away: friction on the floor, the
+    weight of the layers and the impact load every contact, and bodies cross any cut across
+    x within a few steps of 2 ms. Returns (model, state)."""
+    from granular import lattice_pack
+
+    counts = [per_row] * dim
+    counts[0] = 2 * per_row
+    positions = lattice_pack(counts, 2.02 * r, origin=[1.01 * r] * dim)
+    jitter = np.random.default_rng(7).uniform(-0.005 * r, 0.005 * r, positions.shape)
+    jitter[:, -1] = 0.0
+    positions += jitter
+    velocities = np.zeros_like(positions)
+    velocities[:, 0] = drift
+    scene = Scene(dim=dim)
+    scene.add_material("glass", friction=0.4, density=2500.0)
+    scene.add_bodies(positions, np.full(len(positions), r), velocities=velocities,
+                     material="glass")
+    upper = positions.max(axis=0) + 4 * r
+    upper[-1] = 1.0
+    scene.add_box(np.zeros(dim), upper, open_top=True)
+    return scene.build()

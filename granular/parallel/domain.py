@@ -26,7 +26,7 @@ def factorizations(size: int, dim: int):
     if dim == 1:
         yield (size,)
         return
-    for p in range(1, size + 1):
+    for p in range(size, 0, -1):
         if size % p == 0:
             for rest in factorizations(size // p, dim - 1):
                 yield (p,) + rest

@@ -95,6 +95,7 @@ class DistributedSimulation:
         self.rank_counts: list[dict] = []   # rank 0: per step, bodies/ghosts/contacts per rank
         self.migrated = 0                   # bodies this rank has handed to another
         self.ghost_ids = np.zeros(0, np.int64)   # the last step's ghosts (global ids)
+        self.contact_keys = np.zeros(0, np.int64)  # and the keys of the contacts it owned
         self.last_reach = 0.0                    # and the halo width they were chosen by
 
     @staticmethod
@@ -218,6 +219,7 @@ class DistributedSimulation:
         self.ghost_ids, self.last_reach = gid[~owned], reach
         contacts, wall_velocity = self._own_contacts(model, state, gid, owned)
         previous_index, _ = match_previous(self._previous_keys, contacts.key)
+        self.contact_keys = contacts.key
         t1 = time.perf_counter()
         ctx = StepContext(t=self.time, step_size=h, state=state,
                           reach=self.epsilon + 2.0 * largest_margin,

@@ -1,0 +1,53 @@
+"""Run under mpiexec by tests/test_mpi_domain.py: the drifting pile of tests/scenes.py in 2D
+and 3D over the ranks; rank 0 saves what the test compares with the one-rank run."""
+import sys
+
+import numpy as np
+from mpi4py import MPI
+
+from granular.integrate.settings import StepSettings
+from granular.parallel.stepper import DistributedSimulation
+from granular.qp.dual_solver import DualSettings
+from scenes import drifting_pile
+
+STEPS, STEP_SIZE, TOLERANCE = 12, 2e-3, 1e-9
+
+
+def main(out: str, square: bool) -> None:
+    """square: a 2 x 2 grid (bodies cross a corner's diagonal neighbour's halo), else the
+    grid choose_grid picks (a row of boxes along the pile)."""
+    comm = MPI.COMM_WORLD
+    saved = {}
+    for dim in (2, 3):
+        model, state = drifting_pile(dim)
+        grid = ((2, 2) if dim == 2 else (2, 2, 1)) if square else None
+        sim = DistributedSimulation(comm, model, state, StepSettings(step_size=STEP_SIZE),
+                                    DualSettings(tolerance=TOLERANCE, max_iterations=20000),
+                                    grid=grid)
+        sim.run(STEPS - 1)
+        before = comm.bcast(sim.gather_state(), root=0)
+        sim.step()
+        after = sim.gather_state()
+        # the ghosts each rank held in the last step, and those it should have held: every
+        # other rank's body within the halo's reach of its box at the start of that step
+        decomposition = sim.decomposition
+        owner = decomposition.rank_of(before.position)
+        near = decomposition.distance_to_box(comm.rank, before.position) <= sim.last_reach
+        expected = np.flatnonzero(near & (owner != comm.rank))
+        ghosts_right = bool(np.array_equal(np.sort(sim.ghost_ids), expected))
+        keys = comm.gather(sim.contact_keys, root=0)
+        ghost_checks = comm.gather(ghosts_right, root=0)
+        migrated = comm.reduce(sim.migrated, root=0)
+        if comm.rank == 0:
+            saved.update({f"{dim}d_position": after.position, f"{dim}d_velocity": after.velocity,
+                          f"{dim}d_contacts": [s.contacts for s in sim.history],
+                          f"{dim}d_keys": np.concatenate(keys),
+                          f"{dim}d_ghosts_right": ghost_checks, f"{dim}d_migrated": migrated,
+                          f"{dim}d_grid": decomposition.grid,
+                          f"{dim}d_solved": [s.solved for s in sim.history]})
+    if comm.rank == 0:
+        np.savez(out, **saved)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2:] == ["square"])
