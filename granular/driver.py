@@ -27,6 +27,7 @@ from .integrate import Simulation, SimulationError, StepSettings
 from .io.checkpoint import CHECKPOINT_NAME, read_checkpoint, write_checkpoint
 from .io.hdf5 import TrajectoryWriter, committed_frames, open_trajectory
 from .io.step_log import StepLog
+from .parallel.run import world
 from .qp import solver_by_name
 from .scene.from_config import build_scene
 
@@ -212,6 +213,10 @@ def run(config_source, out: Path | None = None, overrides=(), quiet: bool = Fals
         with _take_directory(out):
             _write_config(out, config)
             return run_config_example(config, out, quiet)
+    comm = world()
+    if comm is not None:                    # mpiexec -n P: one run over the ranks
+        from .parallel.run import run_distributed
+        return run_distributed(comm, config, out, quiet)
     # the scene is built before the directory is made: a config error leaves nothing behind
     model, state = build_scene(config).build()
     sim = make_simulation(config, model, state)
@@ -252,6 +257,10 @@ def resume(run_directory: Path, quiet: bool = False, overrides=()) -> Path:
         if key not in RESUME_OVERRIDES:
             raise ConfigError(f"{key}: cannot change when a run is resumed; "
                               f"`granular resume --set` takes only {', '.join(RESUME_OVERRIDES)}")
+    comm = world()
+    if comm is not None:
+        from .parallel.run import resume_distributed
+        return resume_distributed(comm, out, quiet, overrides)
     with _lock(out):
         config = load_config(config_path, overrides, name=None)
         identity = run_id(config)
@@ -425,7 +434,9 @@ def register(sub) -> None:
 
 def _finish(args, out: Path) -> None:
     """A finished run: its pictures (output.plots; drawn by what the CLI passes in), then its
-    directory on stdout."""
+    directory on stdout. Nothing on the ranks but the first of a run over MPI (out None)."""
+    if out is None:
+        return
     config = yaml.safe_load((out / "config.yaml").read_text())
     if config["output"]["plots"] and config["paper"]["example"] == "none" and \
             not _pictures_current(out):

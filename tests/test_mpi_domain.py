@@ -2,6 +2,7 @@
 (oversubscribed) the drifting pile of tests/scenes.py gives the one-rank stepper's positions
 and velocities to the solver's tolerance, with bodies migrating across the cuts, every
 contact found on exactly one rank and exactly the ghosts within reach."""
+import json
 import os
 import shutil
 import subprocess
@@ -102,3 +103,39 @@ def test_every_point_has_one_owner():
         assert np.all(lower <= point) and np.all(point <= upper)
     assert decomposition.partners(0, 0.05) == [1, 3, 4]
     assert decomposition.partners(0, 1.0) == [1, 2, 3, 4, 5]
+
+
+def test_mpiexec_granular_run_and_resume(tmp_path):
+    """`mpiexec -n 2 granular run` writes the one-rank run directory (trajectory.h5 that
+    io/hdf5.py reads, log.jsonl with the bodies and contacts of every rank per step), and
+    `mpiexec -n 2 granular resume --set run.duration=` extends it from its checkpoint."""
+    from granular.io.hdf5 import read_trajectory
+
+    out = tmp_path / "run"
+    config = HERE.parent / "configs" / "brazil_nut_2d.yaml"
+    common = ["--set", "output.plots=false", "--quiet"]
+    result = mpiexec(2, "-m", "granular.cli", "run", str(config), "--out", str(out),
+                     "--set", "run.duration=0.3", "--set", "output.frame_interval=0.1", *common)
+    assert result.returncode == 0, result.stderr[-3000:]
+    result = mpiexec(2, "-m", "granular.cli", "resume", str(out), "--set", "run.duration=0.5",
+                     "--quiet")
+    assert result.returncode == 0, result.stderr[-3000:]
+    trajectory = read_trajectory(out)
+    np.testing.assert_allclose(trajectory.time, [0.0, 0.1, 0.2, 0.3, 0.4, 0.5], atol=1e-9)
+    lines = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert [line["step"] for line in lines] == [0, 1, 2, 3, 4]
+    for line in lines:
+        assert sum(line["ranks"]["bodies"]) == trajectory.position.shape[1]
+        assert sum(line["ranks"]["contacts"]) == line["contacts"]
+        assert len(line["ranks"]["ghosts"]) == 2 and min(line["ranks"]["ghosts"]) > 0
+
+
+def test_decomposition_must_match_the_ranks(tmp_path):
+    result = mpiexec(2, "-m", "granular.cli", "run", str(HERE.parent / "configs" /
+                                                          "brazil_nut_2d.yaml"),
+                     "--out", str(tmp_path / "run"), "--set", "run.decomposition=[2, 2]",
+                     "--quiet")
+    assert result.returncode != 0
+    assert "run.decomposition: [2, 2] makes 4 boxes, but mpiexec started 2 ranks" in \
+        result.stderr
+    assert not (tmp_path / "run").exists()

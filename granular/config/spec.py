@@ -181,6 +181,12 @@ RUN = Section("run", "Time stepping.", [
     Field("max_recovery_speed", "float|null", "cap on the separation speed of penetrating "
           "contacts (the -Phi/h term of eq. 16); null: uncapped, as in the paper", None,
           "m/s", minimum=0, exclusive_minimum=True),
+    Field("decomposition", "vector|", "boxes along each axis of a run over MPI ranks "
+          "(`mpiexec -n P granular run`; docs/parallel.md), their product P; null: the grid "
+          "whose cut planes have the least area over the bed", None),
+    Field("rebalance_every", "int", "in a run over MPI ranks, steps between load checks: the "
+          "cut planes move to the bodies' quantiles when the busiest rank holds over 1.25x the "
+          "mean (0: never)", 50, minimum=0),
     DOMAIN,
     SOLVER,
 ])
