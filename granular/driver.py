@@ -204,7 +204,10 @@ def _summary(out: Path, sim: Simulation, first_step: int, started: float) -> str
     return line
 
 
-def run(config_source, out: Path | None = None, overrides=(), quiet: bool = False) -> Path:
+def run(config_source, out: Path | None = None, overrides=(), quiet: bool = False,
+        comm=None) -> Path | None:
+    """comm: an MPI communicator of several ranks (`mpiexec -n P granular run`): the run is
+    one simulation over them (parallel/run.py), and only rank 0 returns the directory."""
     started = time.perf_counter()
     config = load_config(config_source, overrides)
     out = Path(out) if out else default_run_directory(config)
@@ -213,8 +216,7 @@ def run(config_source, out: Path | None = None, overrides=(), quiet: bool = Fals
         with _take_directory(out):
             _write_config(out, config)
             return run_config_example(config, out, quiet)
-    comm = world()
-    if comm is not None:                    # mpiexec -n P: one run over the ranks
+    if comm is not None:
         from .parallel.run import run_distributed
         return run_distributed(comm, config, out, quiet)
     # the scene is built before the directory is made: a config error leaves nothing behind
@@ -245,8 +247,9 @@ def run(config_source, out: Path | None = None, overrides=(), quiet: bool = Fals
 RESUME_OVERRIDES = ("run.duration",)
 
 
-def resume(run_directory: Path, quiet: bool = False, overrides=()) -> Path:
-    """Continue a run from DIR/checkpoint.npz; overrides (only run.duration) extend it."""
+def resume(run_directory: Path, quiet: bool = False, overrides=(), comm=None) -> Path | None:
+    """Continue a run from DIR/checkpoint.npz; overrides (only run.duration) extend it;
+    comm: as for `run`, over the ranks (from the checkpoint of any rank count)."""
     started = time.perf_counter()
     out = Path(run_directory)
     config_path = out / "config.yaml"
@@ -257,7 +260,6 @@ def resume(run_directory: Path, quiet: bool = False, overrides=()) -> Path:
         if key not in RESUME_OVERRIDES:
             raise ConfigError(f"{key}: cannot change when a run is resumed; "
                               f"`granular resume --set` takes only {', '.join(RESUME_OVERRIDES)}")
-    comm = world()
     if comm is not None:
         from .parallel.run import resume_distributed
         return resume_distributed(comm, out, quiet, overrides)
@@ -420,7 +422,7 @@ def register(sub) -> None:
     p.add_argument("--quiet", action="store_true",
                    help="print only the run directory: no progress bar, no summary")
     p.set_defaults(func=lambda args: _finish(args, run(args.config, args.out, args.set,
-                                                        args.quiet)))
+                                                        args.quiet, comm=world())))
     p = sub.add_parser("resume", help="continue a run from its checkpoint, or extend a "
                                       "finished one with --set run.duration=SECONDS")
     p.add_argument("directory", help="the run directory")
@@ -429,7 +431,7 @@ def register(sub) -> None:
     p.add_argument("--quiet", action="store_true",
                    help="print only the run directory: no progress bar, no summary")
     p.set_defaults(func=lambda args: _finish(args, resume(args.directory, args.quiet,
-                                                           args.set)))
+                                                           args.set, comm=world())))
 
 
 def _finish(args, out: Path) -> None:

@@ -13,9 +13,11 @@ from scenes import drifting_pile
 STEPS, STEP_SIZE, TOLERANCE = 12, 2e-3, 1e-9
 
 
-def main(out: str, square: bool) -> None:
-    """square: a 2 x 2 grid (bodies cross a corner's diagonal neighbour's halo), else the
-    grid choose_grid picks (a row of boxes along the pile)."""
+def main(out: str, mode: str) -> None:
+    """mode 'square': a 2 x 2 grid (bodies cross a corner's diagonal neighbour's halo);
+    'auto': the grid choose_grid picks (a row of boxes along the pile); 'rebalance': that
+    grid with a load check every 3 steps that moves the cuts past 5 % imbalance (the drift crowds the last box)."""
+    square = mode == "square"
     comm = MPI.COMM_WORLD
     saved = {}
     for dim in (2, 3):
@@ -23,14 +25,16 @@ def main(out: str, square: bool) -> None:
         grid = ((2, 2) if dim == 2 else (2, 2, 1)) if square else None
         sim = DistributedSimulation(comm, model, state, StepSettings(step_size=STEP_SIZE),
                                     DualSettings(tolerance=TOLERANCE, max_iterations=20000),
-                                    grid=grid)
+                                    grid=grid,
+                                    rebalance_every=3 if mode == "rebalance" else 0,
+                                    rebalance_threshold=1.05)
         sim.run(STEPS - 1)
         before = comm.bcast(sim.gather_state(), root=0)
+        decomposition = sim.decomposition        # the step may rebalance after its solve
         sim.step()
         after = sim.gather_state()
         # the ghosts each rank held in the last step, and those it should have held: every
         # other rank's body within the halo's reach of its box at the start of that step
-        decomposition = sim.decomposition
         owner = decomposition.rank_of(before.position)
         near = decomposition.distance_to_box(comm.rank, before.position) <= sim.last_reach
         expected = np.flatnonzero(near & (owner != comm.rank))
@@ -38,6 +42,7 @@ def main(out: str, square: bool) -> None:
         keys = comm.gather(sim.contact_keys, root=0)
         ghost_checks = comm.gather(ghosts_right, root=0)
         migrated = comm.reduce(sim.migrated, root=0)
+        saved[f"{dim}d_rebalances"] = sim.rebalances
         if comm.rank == 0:
             saved.update({f"{dim}d_position": after.position, f"{dim}d_velocity": after.velocity,
                           f"{dim}d_contacts": [s.contacts for s in sim.history],
@@ -50,4 +55,4 @@ def main(out: str, square: bool) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2:] == ["square"])
+    main(sys.argv[1], sys.argv[2])

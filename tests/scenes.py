@@ -68,7 +68,7 @@ def interrupt_at(monkeypatch, step_count: int) -> None:
     monkeypatch.setattr(Simulation, "step", step)
 
 
-def drifting_pile(dim: int, per_row: int = 3, r: float = 0.009, drift: float = 1.0):
+def drifting_pile(dim: int, per_row: int = 3, r: float = 0.009, drift: float = 2.0):
     """A lattice of bodies 2.02 r apart (gaps of 0.02 r, all eps-active) resting on the
     floor of a box, twice as long along x as across, jittered by a fixed seed and all
     sliding along +x at `drift` m/s into the far wall 3 r away: friction on the floor, the

@@ -52,7 +52,7 @@ def one_rank():
     return reference
 
 
-@pytest.mark.parametrize("ranks, grid", [(1, "auto"), (2, "auto"), (4, "square")])
+@pytest.mark.parametrize("ranks, grid", [(1, "auto"), (2, "rebalance"), (4, "square")])
 def test_ranks_give_the_one_rank_trajectory(ranks, grid, one_rank, tmp_path):
     out = tmp_path / "result.npz"
     result = mpiexec(ranks, str(HERE / "mpi_pile.py"), str(out), grid)
@@ -70,7 +70,9 @@ def test_ranks_give_the_one_rank_trajectory(ranks, grid, one_rank, tmp_path):
         assert all(got[f"{dim}d_ghosts_right"])
         if ranks > 1:
             assert got[f"{dim}d_migrated"] > 0, "no body crossed a cut: the test lost its point"
-        # the solver stops at a relative residual of 1e-9 of speeds ~1 m/s: the runs agree
+        if grid == "rebalance":
+            assert got[f"{dim}d_rebalances"] >= 1
+        # the solver stops at a relative residual of 1e-9 of speeds ~2 m/s: the runs agree
         # far below a micrometre and a micrometre per second after 12 steps
         np.testing.assert_allclose(got[f"{dim}d_position"], ref["position"], rtol=0,
                                    atol=1e-6 * ref["radius"])
@@ -128,6 +130,15 @@ def test_mpiexec_granular_run_and_resume(tmp_path):
         assert sum(line["ranks"]["bodies"]) == trajectory.position.shape[1]
         assert sum(line["ranks"]["contacts"]) == line["contacts"]
         assert len(line["ranks"]["ghosts"]) == 2 and min(line["ranks"]["ghosts"]) > 0
+    # each rank wrote its own bodies of every frame; the .pvtu listed in frames.pvd joins them
+    import meshio
+    pvd = (out / "vtk" / "frames.pvd").read_text()
+    assert pvd.count(".pvtu") == 6 and "frame_00005.pvtu" in pvd
+    pvtu = (out / "vtk" / "frame_00005.pvtu").read_text()
+    pieces = [out / "vtk" / f"frame_00005_r{rank:04d}.vtu" for rank in (0, 1)]
+    assert all(f'Source="{p.name}"' in pvtu for p in pieces)
+    ids = np.concatenate([meshio.read(p).point_data["body_id"] for p in pieces])
+    np.testing.assert_array_equal(np.sort(ids), np.arange(trajectory.position.shape[1]))
 
 
 def test_decomposition_must_match_the_ranks(tmp_path):

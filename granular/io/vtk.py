@@ -225,6 +225,29 @@ class WallSurfaces:
 
 
 # ---- the writer ---------------------------------------------------------------------------
+def body_point_data(state, radius, body_id, species, mass) -> dict:
+    """The point data of a frame's bodies (the module docstring lists them)."""
+    return {
+        "radius": radius,
+        "velocity": pad3(state.velocity),
+        "angular_velocity": spin3(state.angular_velocity),
+        "orientation": quaternion(state.orientation),
+        "body_id": body_id,
+        "species": species,
+        "mass": mass,
+    }
+
+
+def write_bodies(path: Path, state, radius, body_id, species, mass,
+                 extra: dict | None = None) -> None:
+    """One .vtu of the bodies (one VTK_VERTEX each) with their point data (and `extra`)."""
+    point_data = body_point_data(state, radius, body_id, species, mass)
+    point_data.update(extra or {})
+    _write_vtu(path, pad3(state.position), "vertex",
+               np.arange(radius.shape[0], dtype=np.int64).reshape(-1, 1),
+               point_data=point_data)
+
+
 class VTKWriter:
     """Writes frames of a run for ParaView (see the module docstring for the files).
 
@@ -295,30 +318,26 @@ class VTKWriter:
         if state.position.shape != (n, self.dim):
             raise ValueError(f"state has positions of shape {state.position.shape}, the model "
                              f"({n} bodies in {self.dim}D) needs {(n, self.dim)}")
-        point_data = {
-            "radius": self.radius,
-            "velocity": pad3(state.velocity),
-            "angular_velocity": spin3(state.angular_velocity),
-            "orientation": quaternion(state.orientation),
-            "body_id": self.body_id,
-            "species": self.species,
-            "mass": self.mass,
-        }
         frame_file = f"frame_{index:05d}.vtu"
-        _write_vtu(self.directory / frame_file, pad3(state.position), "vertex",
-                   self.body_id.reshape(-1, 1), point_data=point_data)
-        walls_file = None
-        if self.surfaces is not None:
-            points, cells = self.surfaces.patches(wall_points, np.asarray(state.position, float),
-                                                  self.radius)
-            cell_data = {"wall_id": np.arange(cells.shape[0], dtype=np.int32),
-                         "group_id": self.surfaces.group_id,
-                         "normal": pad3(self.surfaces.normal)}
-            walls_file = f"walls_{index:05d}.vtu"
-            _write_vtu(self.directory / walls_file, points,
-                       "line" if cells.shape[1] == 2 else "quad", cells, cell_data=cell_data)
+        write_bodies(self.directory / frame_file, state, self.radius, self.body_id,
+                     self.species, self.mass)
+        walls_file = self._write_walls(index, wall_points, np.asarray(state.position, float),
+                                       self.radius)
         self._entries.append((float(time), frame_file, walls_file))
         self._write_pvd()
+
+    def _write_walls(self, index: int, wall_points, position, radius) -> str | None:
+        """walls_NNNNN.vtu, the walls drawn around the bodies at `position`; its name."""
+        if self.surfaces is None:
+            return None
+        points, cells = self.surfaces.patches(wall_points, position, radius)
+        cell_data = {"wall_id": np.arange(cells.shape[0], dtype=np.int32),
+                     "group_id": self.surfaces.group_id,
+                     "normal": pad3(self.surfaces.normal)}
+        walls_file = f"walls_{index:05d}.vtu"
+        _write_vtu(self.directory / walls_file, points,
+                   "line" if cells.shape[1] == 2 else "quad", cells, cell_data=cell_data)
+        return walls_file
 
     def truncate(self, frame_count: int) -> None:
         """Keep frames 0 .. frame_count - 1: drop the rest from the .pvd and delete their files

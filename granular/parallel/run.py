@@ -2,11 +2,12 @@
 over P ranks (parallel/stepper.py) into the one-rank run directory (docs/design.md,
 "Contracts").
 
-Rank 0 holds the directory: it gathers the state at each frame and writes trajectory.h5,
-vtk/ and checkpoint.npz in the one-rank formats (so `granular plot` and `granular resume`
-read them as they read any run, and a checkpoint resumes on any rank count), and log.jsonl,
-whose lines add `ranks`: the bodies, ghosts and contacts of every rank that step and their
-imbalance (max / mean bodies). The other ranks only step.
+Each rank writes its own bodies of a frame to vtk/ (parallel/vtk_parts.py: a .vtu per rank
+joined by a .pvtu listed in frames.pvd). Rank 0 holds the rest of the directory: it gathers
+the state at each frame and writes trajectory.h5 and checkpoint.npz in the one-rank formats
+(so `granular plot` and `granular resume` read them as they read any run, and a checkpoint
+resumes on any rank count), and log.jsonl, whose lines add `ranks`: the bodies, ghosts and
+contacts of every rank that step and their imbalance (max / mean bodies).
 """
 from __future__ import annotations
 
@@ -191,20 +192,21 @@ def _advance(comm, config, out: Path, sim, model, identity: str, resume, quiet: 
                                       frame_count=None if resume is None else frames_done,
                                       step_count=None if resume is None else steps_done)
         log = StepLog(out / "log.jsonl", "dual", keep_steps=steps_done)
-        if output["vtk"]:
-            from ..io.vtk import VTKWriter
-            vtk = VTKWriter(out / "vtk", model)
-            if resume is not None:
-                vtk.truncate(frames_done)
 
     _collective(comm, open_writers)
+    if output["vtk"]:
+        from .vtk_parts import PartitionedVTKWriter
+        vtk = PartitionedVTKWriter(out / "vtk", model, comm)
+        if resume is not None:
+            vtk.truncate(frames_done)
 
     def write_frame():
         state = sim.gather_state()
+        walls = model.walls.points_at(sim.time)
+        if vtk is not None:
+            vtk.write_frame(sim.time, sim.gid, sim.own_state(), walls)
         if root:
-            walls = model.walls.points_at(state.time)
-            for writer in (w for w in (trajectory, vtk) if w is not None):
-                writer.write_frame(state.time, state, walls)
+            trajectory.write_frame(state.time, state, walls)
             log.flush()
 
     def checkpoint():

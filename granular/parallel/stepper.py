@@ -57,7 +57,7 @@ class DistributedSimulation:
     extent). Every method is collective: all ranks call it together."""
 
     def __init__(self, comm, model, state, settings, dual_settings=None, grid=None,
-                 rebalance_every: int = 0):
+                 rebalance_every: int = 0, rebalance_threshold: float = REBALANCE_THRESHOLD):
         if settings.epsilon is None:
             settings = replace(settings, epsilon=Simulation._default_epsilon(model))
         self._refuse_unsupported(model, settings)
@@ -76,6 +76,7 @@ class DistributedSimulation:
         self._key_stride = model.body_count + model.walls.count
         self.r_max = float(model.radius.max(initial=0.0))
         self.rebalance_every = int(rebalance_every)
+        self.rebalance_threshold = float(rebalance_threshold)
         self.rebalances = 0
         if grid is None:
             low, high = state.position.min(axis=0), state.position.max(axis=0)
@@ -336,12 +337,12 @@ class DistributedSimulation:
         self._previous_keys, self._previous_row_start, self._previous_impulse = \
             sorted_blocks(keys, lengths, impulse)
 
-    def rebalance(self, threshold: float = REBALANCE_THRESHOLD) -> bool:
+    def rebalance(self) -> bool:
         """Move the cut planes to the quantiles of the bodies when the busiest rank holds more
-        than `threshold` times the mean; bodies then go to their new owners. Returns whether
-        it moved them."""
+        than rebalance_threshold times the mean; bodies then go to their new owners. Returns
+        whether it moved them."""
         counts = self.comm.allgather(self.gid.size)
-        if imbalance(counts) <= threshold:
+        if imbalance(counts) <= self.rebalance_threshold:
             return False
         self.decomposition = Decomposition.balanced(self.decomposition.grid, self.comm,
                                                     self.local["position"])
@@ -350,6 +351,10 @@ class DistributedSimulation:
         return True
 
     # ---- the whole state, on rank 0 (outputs, checkpoints) ---------------------------------
+    def own_state(self) -> State:
+        """The State of this rank's own bodies (global ids: self.gid)."""
+        return State(self.time, *(self.local[n] for n in _STATE_FIELDS))
+
     def gather_state(self) -> State | None:
         """The State of every body in global order on rank 0 (None elsewhere)."""
         parts = self.comm.gather((self.gid,) + tuple(self.local[n] for n in _STATE_FIELDS),
