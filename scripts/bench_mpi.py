@@ -67,6 +67,7 @@ def main() -> None:
         1.0, iterations * args.steps)
     per_iteration_exchanges = (sim.solver.exchanges - exchanges) / max(
         1.0, iterations * args.steps)
+    latency = _latencies(comm, 200)
     if comm.rank == 0:
         counts = sim.rank_counts[-1]
         print(f"{args.dim}D pile, {args.n} bodies, {comm.size} ranks "
@@ -76,10 +77,38 @@ def main() -> None:
               f"iteration, {per_iteration_exchanges:.2f} exchanges and "
               f"{per_iteration_allreduces:.2f} allreduces per iteration; bodies per rank "
               f"{counts['bodies']}, ghosts {counts['ghosts']}, contacts {counts['contacts']}")
+        if latency is not None:
+            print(f"  on this machine: an allreduce of 3 numbers takes {latency[0] * 1e6:.0f} us, "
+                  f"a ping-pong of one body's 6 values {latency[1] * 1e6:.0f} us (round trip)")
         if baseline is not None:
             print(f"  one-rank stepper, same launch: {baseline[0] * 1e3:.1f} ms per step, "
                   f"{baseline[1]:.0f} iterations; distributed / one-rank = "
                   f"{seconds / baseline[0]:.2f}")
+
+
+def _latencies(comm, repeats: int):
+    """Seconds per allreduce of 3 doubles and per ping-pong (ranks 0 and 1), or None on one
+    rank: the latency the model of docs/parallel.md is checked with."""
+    if comm.size == 1:
+        return None
+    buffer = np.zeros(3)
+    comm.Barrier()
+    started = time.perf_counter()
+    for _ in range(repeats):
+        comm.Allreduce(MPI.IN_PLACE, buffer, op=MPI.SUM)
+    allreduce = (time.perf_counter() - started) / repeats
+    message = np.zeros(6)
+    comm.Barrier()
+    started = time.perf_counter()
+    for _ in range(repeats):
+        if comm.rank == 0:
+            comm.Send(message, dest=1)
+            comm.Recv(message, source=1)
+        elif comm.rank == 1:
+            comm.Recv(message, source=0)
+            comm.Send(message, dest=0)
+    ping = (time.perf_counter() - started) / repeats
+    return comm.allreduce(allreduce, op=MPI.MAX), comm.allreduce(ping, op=MPI.MAX)
 
 
 if __name__ == "__main__":

@@ -144,6 +144,8 @@ def resume_distributed(comm, out: Path, quiet: bool, overrides) -> Path | None:
         if overrides:
             _collective(comm, lambda: _write_config(out, config))
         model, state = build_scene(config).build()
+        for name in ("radius", "mass", "inertia", "material"):
+            getattr(model, name)[:] = checkpoint[name]
         state.time = float(checkpoint["time"])
         for name in ("position", "orientation", "velocity", "angular_velocity"):
             getattr(state, name)[:] = checkpoint[name]
@@ -173,6 +175,7 @@ def _finish(comm, sim, out, started, first_step, quiet):
 
 def _advance(comm, config, out: Path, sim, model, identity: str, resume, quiet: bool):
     from ..driver import _total_steps, progress_bar
+    from ..integrate import SimulationError
     from ..io.checkpoint import write_checkpoint
     from ..io.hdf5 import TrajectoryWriter
     from ..io.step_log import StepLog
@@ -222,7 +225,13 @@ def _advance(comm, config, out: Path, sim, model, identity: str, resume, quiet: 
             write_frame()
             checkpoint()
         while sim.step_count < total_steps:
-            stats = sim.step()
+            try:
+                stats = sim.step()
+            except SimulationError as error:       # raised on every rank alike
+                write_frame()
+                checkpoint()
+                raise SimulationError(f"{error}; outputs flushed and the checkpoint of step "
+                                      f"{sim.step_count} written in {out}") from None
             if root:
                 ranked = _RankedStats(stats, sim.rank_counts[-1])
                 trajectory.add_step(stats)

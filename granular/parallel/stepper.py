@@ -24,6 +24,7 @@ and the domain check. They are refused when the scene asks for them.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -37,6 +38,7 @@ from ..model import Model
 from ..neighbor import CellList
 from ..qp import QPAssembler
 from ..qp.assembly import sliding_facets, warm_start_impulses
+from ..qp.solver import SolveStatus
 from ..state import State
 from .distributed_dual import DistributedDual
 from .domain import Decomposition, choose_grid, imbalance
@@ -242,10 +244,17 @@ class DistributedSimulation:
         row_seed = np.repeat(contacts.key, rows_per_contact) + (
             np.arange(qp.n_rows) - np.repeat(qp.row_start[:-1], rows_per_contact))
         result = self.solver.solve(qp, warm, halo, owned_dofs, row_seed)
+        if result.status is SolveStatus.FAILED:     # the solver's verdict is global
+            raise SimulationError(f"step {self.step_count}: non-finite velocity (solver "
+                                  f"status {result.message!r})")
+        if not result.solved:
+            message = (f"step {self.step_count} (t={self.time:.6g} s): QP not solved (status "
+                       f"{result.message!r}, {result.iterations} iterations)")
+            if self.settings.on_unsolved == "raise":
+                raise SimulationError(message)
+            if self.rank == 0:
+                warnings.warn(message, RuntimeWarning, stacklevel=2)
         v_new = (result.x / assembler.sqrt_mass).reshape(-1, self.dof)[owned]
-        if not np.all(np.isfinite(v_new)):
-            raise SimulationError(f"step {self.step_count}: non-finite velocity on rank "
-                                  f"{self.rank} (solver status {result.message!r})")
         t3 = time.perf_counter()
         self.local["velocity"][:] = v_new[:, :self.dim]
         self.local["angular_velocity"][:] = v_new[:, self.dim:]
@@ -293,13 +302,16 @@ class DistributedSimulation:
         destination = self.decomposition.rank_of(self.local["position"])
         leaving = destination != self.rank
         if not everyone:
-            strays = set(np.unique(destination[leaving]).tolist()) - set(partners)
+            strays = sorted(set(np.unique(destination[leaving]).tolist()) - set(partners))
+            problem = None
             if strays:
-                body = int(self.gid[leaving][np.isin(destination[leaving], list(strays))][0])
-                raise SimulationError(f"step {self.step_count}: body {body} moved further "
-                                      f"than the halo in one step (to rank "
-                                      f"{sorted(strays)[0]}, not a neighbour of rank "
-                                      f"{self.rank})")
+                body = int(self.gid[leaving][np.isin(destination[leaving], strays)][0])
+                problem = (f"step {self.step_count}: body {body} moved further than the halo "
+                           f"in one step (to rank {strays[0]}, not a neighbour of rank "
+                           f"{self.rank})")
+            # every rank stops, not only the one that saw it (the others would wait for it)
+            if self.comm.allreduce(problem is not None):
+                raise SimulationError(next(p for p in self.comm.allgather(problem) if p))
         targets = list(range(self.size)) if everyone else list(partners)
         targets = [p for p in targets if p != self.rank]
         first_body = self._previous_keys // self._key_stride
