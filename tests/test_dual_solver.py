@@ -131,3 +131,94 @@ def test_dual_settled_pile_energy_does_not_grow():
         energies.append(sim.kinetic_energy() + sim.potential_energy())
     assert all(s.solved for s in sim.history)
     assert np.all(np.diff(energies) <= 1e-9 * abs(energies[0]))
+
+
+def _frictionless_subset(qp, every=3):
+    """The exact-cone QP with every `every`-th contact made frictionless (its tangent rows
+    dropped, mu = 0): contacts of 1 and 3 (2D: 2) rows mixed in one problem."""
+    from granular.qp.assembly import ContactQP
+    keep, starts, mu = [], [0], []
+    for c in range(qp.row_start.shape[0] - 1):
+        rows = list(range(qp.row_start[c], qp.row_start[c + 1]))
+        if c % every == 0:
+            rows = rows[:1]
+        keep += rows
+        starts.append(len(keep))
+        mu.append(0.0 if len(rows) == 1 else qp.mu[c])
+    a = qp.matrix()[keep].tocsc()
+    a.sort_indices()
+    return ContactQP(qp.n_vars, len(keep), a.indptr.astype(np.int64),
+                     a.indices.astype(np.int64), a.data, qp.q, qp.lower[keep],
+                     np.array(starts, np.int64), False, cone="exact", mu=np.array(mu))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("mixed", [False, True])
+def test_block_form_matches_csc_and_clarabel(dim, mixed):
+    """The exact cone on per-contact dense blocks: without the preconditioner it is the CSC
+    iteration in another layout (the same iterates, so the same count); preconditioned, it
+    reaches the same solution as the CSC path and as Clarabel's interior point, also with
+    frictionless (one-row) and frictional contacts mixed."""
+    qp, warm_x, warm_impulse, _ = captured_qp(dim, cone="exact", n=120)
+    if mixed:
+        qp = _frictionless_subset(qp)
+    zero = np.zeros(qp.n_rows)
+    reference = ClarabelSolver(tolerance=1e-10).solve(qp, warm_x, warm_impulse)
+    csc = DualSolver(tolerance=1e-9, blocks=False).solve(qp, warm_x, zero)
+    plain = DualSolver(tolerance=1e-9, precondition=False).solve(qp, warm_x, zero)
+    pre = DualSolver(tolerance=1e-9).solve(qp, warm_x, zero)
+    assert reference.solved and csc.solved and plain.solved and pre.solved
+    scale = np.abs(reference.x).max()
+    assert plain.iterations == csc.iterations
+    assert np.abs(plain.x - csc.x).max() < 1e-12 * scale
+    for result in (csc, pre):
+        assert objective(qp, result.x) == pytest.approx(objective(qp, reference.x), rel=1e-7)
+        assert np.abs(result.x - reference.x).max() < 1e-4 * scale
+    assert np.abs(pre.x - csc.x).max() < 1e-6 * scale
+    assert contact_residuals(qp, pre.x, pre.impulse)["relative"] < 1e-8
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_preconditioned_solution_meets_the_cone_conditions(dim):
+    """Eq. (18)'s conditions at the preconditioned answer, checked in the original variables:
+    every impulse in its Coulomb cone (exactly: the widened cone of the scaled variables maps
+    back onto it), every contact velocity g = A x - l in the dual cone g_n >= mu |g_t|, and
+    complementarity gamma_c . g_c = 0, each to the solve's tolerance."""
+    model, state = resting_columns(dim)
+    capture = Capture(DualSolver(tolerance=1e-4))
+    Simulation(model, state, 1e-3, solver=capture, cone="exact").run(5)
+    qp, warm_x = capture.qp, capture.warm_x
+    result = DualSolver(tolerance=1e-9).solve(qp, warm_x, np.zeros(qp.n_rows))
+    assert result.solved
+    rows = dim
+    gamma = result.impulse.reshape(-1, rows)
+    g = (qp.matrix() @ result.x - qp.lower).reshape(-1, rows)
+    mu = qp.mu[: gamma.shape[0]]
+    v = max(np.abs(qp.lower).max(), np.abs(qp.matrix() @ qp.q).max())
+    gamma_t = np.linalg.norm(gamma[:, 1:], axis=1)
+    g_t = np.linalg.norm(g[:, 1:], axis=1)
+    assert np.all(gamma_t <= mu * gamma[:, 0] * (1 + 1e-12) + 1e-15)
+    assert np.all(mu * g_t - g[:, 0] <= 1e-8 * v)
+    assert np.abs(np.sum(gamma * g, axis=1)).max() <= 1e-8 * v * np.abs(gamma).max()
+    # the answer is not trivial: the columns' contacts carry their weight
+    assert np.sum(gamma[:, 0] > 1e-3 * gamma[:, 0].max()) >= gamma.shape[0] // 2
+
+
+def test_block_form_failure_policy():
+    """The preconditioned block form keeps the failure policy: a retry with retry_factor x
+    the iterations, then MAX_ITERATIONS with the measure reached, and the stepper raises."""
+    qp, warm_x, _, _ = captured_qp(3, cone="exact", n=200, steps=6)
+    result = DualSolver(tolerance=1e-12, max_iterations=3, retry_factor=2).solve(
+        qp, warm_x, np.zeros(qp.n_rows))
+    assert not result.solved
+    assert result.iterations == 3 + 6
+    assert result.status == "max iterations"
+    assert "local-solve velocity change" in result.detail and result.residual > 1e-12
+    retried = DualSolver(tolerance=1e-6, max_iterations=5, retry_factor=400).solve(
+        qp, warm_x, np.zeros(qp.n_rows))
+    assert retried.solved and retried.iterations > 5
+    model, state = granular.settled_pile(3, 60).build()
+    sim = Simulation(model, state, 1e-3, cone="exact", on_unsolved="raise",
+                     solver=DualSolver(tolerance=1e-14, max_iterations=2, retry_factor=1))
+    with pytest.raises(SimulationError, match="not solved"):
+        sim.run(3)

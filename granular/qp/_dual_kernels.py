@@ -180,6 +180,16 @@ def cone_violation(g, row_start, mu, exact):
     return worst
 
 
+@njit(cache=True)
+def dot(a, b):
+    """a.b in a serial loop: np.dot calls a threaded BLAS, which spins its threads on a busy
+    machine (8 power iterations of 1.3e4 rows took 190 ms instead of 2 ms)."""
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
 # ---- APGD ---------------------------------------------------------------------------------
 @njit(cache=True)
 def _evaluate(factored, ptr, index, values, q, lower, gamma, x, g):
@@ -201,7 +211,7 @@ def power_lipschitz(factored, ptr, index, values, n_rows, n_vars, iterations, wo
         work_rows[i] = 1.0 + 0.1 * ((i * 7919) % 13)
     estimate = 0.0
     for _ in range(iterations):
-        norm = np.sqrt(np.dot(work_rows, work_rows))
+        norm = np.sqrt(dot(work_rows, work_rows))
         if norm == 0.0:
             return 1.0
         for i in range(n_rows):
@@ -211,7 +221,7 @@ def power_lipschitz(factored, ptr, index, values, n_rows, n_vars, iterations, wo
             times_minus(ptr, index, values, work_vars, zero_rows, work_rows2)
         else:
             csr_times_plus(ptr, index, values, work_rows, zero_rows, work_rows2)
-        estimate = np.sqrt(np.dot(work_rows2, work_rows2))
+        estimate = np.sqrt(dot(work_rows2, work_rows2))
         work_rows[:] = work_rows2
     return estimate if estimate > 0.0 else 1.0
 

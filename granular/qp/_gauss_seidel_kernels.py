@@ -132,8 +132,13 @@ def rows_of(row_start, c):
 @njit(cache=True, inline="always", error_model="numpy")
 def _scatter(block, cols, b0, c0, wd, r0, rows, delta, x):
     """x[cols] += B_c^T delta[r0:r0+rows] (B_c column-major: a column's rows adjacent; the
-    two-row blocks of the 2D exact cone keep delta in registers; 3D spheres: _cone3_update)."""
-    if rows == 2:
+    three- and two-row blocks of the exact cone keep delta in registers)."""
+    if rows == 3:
+        d0, d1, d2 = delta[r0], delta[r0 + 1], delta[r0 + 2]
+        for m in range(wd):
+            p = b0 + 3 * m
+            x[cols[c0 + m]] += block[p] * d0 + block[p + 1] * d1 + block[p + 2] * d2
+    elif rows == 2:
         d0, d1 = delta[r0], delta[r0 + 1]
         for m in range(wd):
             p = b0 + 2 * m
@@ -150,7 +155,16 @@ def _scatter(block, cols, b0, c0, wd, r0, rows, delta, x):
 def _block_times(block, cols, b0, c0, wd, rows, x, lower, r0, y):
     """y = B_c x[cols] - lower_c, one pass over the block's columns with a running sum per
     row (independent chains: the rows' sums overlap in the pipeline)."""
-    if rows == 2:
+    if rows == 3:
+        y0, y1, y2 = -lower[r0], -lower[r0 + 1], -lower[r0 + 2]
+        for m in range(wd):
+            p = b0 + 3 * m
+            xm = x[cols[c0 + m]]
+            y0 += block[p] * xm
+            y1 += block[p + 1] * xm
+            y2 += block[p + 2] * xm
+        y[0], y[1], y[2] = y0, y1, y2
+    elif rows == 2:
         y0, y1 = -lower[r0], -lower[r0 + 1]
         for m in range(wd):
             p = b0 + 2 * m

@@ -5,12 +5,26 @@ For the polyhedral QP of eq. (16) and the exact cone of eq. (18) alike (see _dua
     min_{gamma in K} 1/2 |A^T gamma - q|^2 - l.gamma,   x = M^(1/2) v = A^T gamma - q,
 
 so v = v* + M^-1 G^T gamma follows from the multipliers (the impulses of eq. 14 / the Coulomb
-impulses of eq. 18). A stays in CSC; A A^T is never formed.
+impulses of eq. 18). A A^T is never formed. Two forms:
 
-Stopping rule: the natural-map residual  max_c |(gamma - P_K(gamma - omega g))_c| / omega
-(velocity units, omega = 1 / max_i (A A^T)_ii) at most  tolerance * v_ref, with
-v_ref = max(|l|_inf, |A (-q)|_inf) the largest free-motion or gap-closing contact velocity
-(the analogue of OSQP's relative tolerance).
+* exact cone (the default, `blocks`): each contact's rows of A are gathered once per step into
+  a dense block with its columns (qp/blocks.py, shared with the Gauss-Seidel solver), and an
+  iteration's A^T gamma and A x are two tight loops over the contacts
+  (_dual_block_kernels.py). `precondition` (default) scales each block's rows by
+  D_c = diag(d_n, d_t, d_t) = W_c^(-1/2) for spheres (W_c = B_c B_c^T): APGD then runs on
+  y = D^-1 gamma in the Coulomb cone of mu' = mu d_n / d_t, a block-Jacobi preconditioner that
+  keeps the cone a cone.
+* polyhedral rows (eq. 16, rolling facets): A in CSC (_dual_kernels.py).
+
+Stopping rule. Preconditioned: the largest velocity change |W_c^(1/2) (y_c - P(y_c - g~_c))|
+that contact c's own exact local solve would make at the iterate (for spheres exactly the
+Gauss-Seidel solver's measure) at most  tolerance * v_load, v_load = max(|A (-q)|_inf,
+max l^+) the speeds the step asks of touching contacts (gravity's h g, a wall's drive, a
+penetration's recovery; qp/gauss_seidel.py). Otherwise (CSC, or blocks unpreconditioned):
+the natural-map residual  max_c |(gamma - P_K(gamma - omega g))_c| / omega  (omega =
+1 / max_i (A A^T)_ii) at most  tolerance * v_ref, v_ref = max(|l|_inf, |A (-q)|_inf), which
+includes the approach allowance eps/h of contacts not yet touching. SolveResult.residual is
+the common relative natural-map residual (contact_residuals) either way.
 
 Failure policy (as OSQPSolver): a solve that misses the tolerance within max_iterations is
 retried from its best iterate with retry_factor times the iterations and a fresh Lipschitz
@@ -24,15 +38,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _dual_kernels as kernels
+from . import _dual_block_kernels as block_kernels
+from . import _gauss_seidel_kernels as gs_kernels
+from .blocks import ContactBlocks
 from .solver import SolveResult, SolveStatus, free_flight
 
 
 @dataclass
 class DualSettings:
-    tolerance: float = 1e-6      # relative natural-map residual (see the module docstring)
+    tolerance: float = 1e-6      # of v_load or v_ref, by the form (module docstring)
     max_iterations: int = 5000
     retry_factor: int = 5
     power_iterations: int = 8    # for the first Lipschitz estimate (later solves reuse theirs)
+    blocks: bool = True          # exact cone: per-contact dense blocks instead of the CSC
+    precondition: bool = True    # blocks: the cone-keeping block-diagonal scaling
 
 
 class _Workspace:
@@ -127,54 +146,132 @@ class DualSolver:
     def __init__(self, settings: DualSettings | None = None, **overrides):
         self.settings = settings or DualSettings(**overrides)
         self._workspace = _Workspace()
-        self._lipschitz = None
+        self._blocks = ContactBlocks()
+        self._lipschitz = {}        # per operator form: the estimate carried between solves
         self.last_lipschitz = None
 
     def reset(self) -> None:
         """Forget the Lipschitz estimate carried between solves (Simulation.reset_solver)."""
-        self._lipschitz = None
+        self._lipschitz = {}
 
     def solve(self, qp, warm_x: np.ndarray, warm_impulse: np.ndarray) -> SolveResult:
         if qp.n_rows == 0:
             return free_flight(qp)
-        s = self.settings
         exact, mu = _cone_data(qp)
-        w = self._workspace.get(qp.n_rows, qp.n_vars)
-        omega = residual_scale_omega(qp, w["work"])
-        threshold = s.tolerance * _reference_velocity(qp, w["work"])
         gamma = np.array(warm_impulse, dtype=float, copy=True)
         if gamma.shape[0] != qp.n_rows or not np.all(np.isfinite(gamma)):
             gamma = np.zeros(qp.n_rows)
         kernels.project(gamma, gamma, qp.row_start, mu, exact)
-        kernels.transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q, w["x"])
-        scale_warm_start(qp, gamma, w["x"])
+        w = self._workspace.get(qp.n_rows, qp.n_vars)
+        if exact and self.settings.blocks:
+            return self._solve_blocks(qp, mu, gamma, w)
+        return self._solve_csc(qp, exact, mu, gamma, w)
+
+    def _attempts(self, form, run, estimate):
+        """The failure policy: run(budget, lipschitz) with the carried Lipschitz estimate,
+        then once more with retry_factor x the budget from a fresh power estimate."""
+        s = self.settings
         iterations = 0
-        attempts = ((s.max_iterations, self._lipschitz),
-                    (s.max_iterations * s.retry_factor, None))
-        for budget, lipschitz in attempts:
+        for budget, lipschitz in ((s.max_iterations, self._lipschitz.get(form)),
+                                  (s.max_iterations * s.retry_factor, None)):
             if lipschitz is None:
-                lipschitz = kernels.power_lipschitz(True, qp.col_ptr, qp.row_index, qp.values,
-                                                    qp.n_rows, qp.n_vars, s.power_iterations,
-                                                    w["work"], w["work2"], w["x_c"])
-            done, residual, lipschitz, converged = kernels.apgd(
-                True, qp.col_ptr, qp.row_index, qp.values, qp.q, qp.lower, qp.row_start, mu,
-                exact, gamma, lipschitz, omega, False, threshold, budget, w["x"], w["x_old"],
-                w["x_y"], w["g"], w["g_old"], w["g_y"], w["gamma_old"], w["y"],
-                w["candidate"], w["x_c"], w["g_c"], w["best"], w["work"])
+                lipschitz = estimate()
+            done, residual, lipschitz, converged = run(budget, lipschitz)
             iterations += done
-            self._lipschitz = lipschitz
+            self._lipschitz[form] = lipschitz
             if converged:
                 break
-        self.last_lipschitz = self._lipschitz
+        self.last_lipschitz = self._lipschitz[form]
+        return iterations, residual, converged
+
+    def _solve_csc(self, qp, exact, mu, gamma, w):
+        s = self.settings
+        omega = residual_scale_omega(qp, w["work"])
+        threshold = s.tolerance * _reference_velocity(qp, w["work"])
+        kernels.transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q, w["x"])
+        scale_warm_start(qp, gamma, w["x"])
+
+        def estimate():
+            return kernels.power_lipschitz(True, qp.col_ptr, qp.row_index, qp.values,
+                                           qp.n_rows, qp.n_vars, s.power_iterations,
+                                           w["work"], w["work2"], w["x_c"])
+
+        def run(budget, lipschitz):
+            return kernels.apgd(
+                True, qp.col_ptr, qp.row_index, qp.values, qp.q, qp.lower, qp.row_start, mu,
+                exact, gamma, lipschitz, omega, False, threshold, budget, *self._loop(w))
+
+        iterations, residual, converged = self._attempts("csc", run, estimate)
         violation = kernels.cone_violation(w["g"], qp.row_start, mu, exact)
         relative = residual / max(threshold / s.tolerance, 1e-300)
-        if not (np.all(np.isfinite(w["x"])) and np.all(np.isfinite(gamma))):
+        detail = f"relative residual {relative:.2e} > {s.tolerance:.0e}"
+        return self._result(w["x"], gamma, iterations, converged, relative, violation, detail)
+
+    @staticmethod
+    def _loop(w):
+        return (w["x"], w["x_old"], w["x_y"], w["g"], w["g_old"], w["g_y"], w["gamma_old"],
+                w["y"], w["candidate"], w["x_c"], w["g_c"], w["best"], w["work"])
+
+    def _solve_blocks(self, qp, mu, gamma, w):
+        """The exact cone on the contacts' dense blocks (_dual_block_kernels.py);
+        preconditioned (the default): APGD on y = D^-1 gamma with each block's rows scaled
+        by D_c and the cone widened to mu', stopping when no contact's own local solve
+        would change its velocity by more than tolerance x v_load (module docstring)."""
+        s = self.settings
+        b = self._blocks.gather(qp, True, mu)
+        sizes = np.diff(qp.row_start)
+        rows = int(sizes[0]) if sizes.size and np.all(sizes == sizes[0]) else block_kernels.MIXED
+        ops = (rows, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start)
+        block_kernels.transpose_times_minus(*ops, gamma, qp.q, w["x"])
+        scale_warm_start(qp, gamma, w["x"])
+        weight = self._blocks.array("weight", qp.n_rows)
+        if s.precondition:
+            reference = gs_kernels.load_speed(b["block"], b["cols"], qp.row_start,
+                                              b["block_start"], b["col_start"], b["width"],
+                                              qp.lower, qp.q)
+            scale = self._blocks.array("scale", qp.n_rows)
+            lower = self._blocks.array("lower", qp.n_rows)
+            cone_mu = self._blocks.array("mu", mu.shape[0])
+            block_kernels.cone_scaling(b["w"], b["w_start"], qp.row_start, mu, scale, cone_mu)
+            block_kernels.scale_rows(b["block"], b["block_start"], qp.row_start, scale,
+                                     qp.lower, lower, weight)
+            gamma /= scale
+            omega, form = 1.0, "blocks, preconditioned"
+        else:
+            reference = _reference_velocity(qp, w["work"])
+            weight[:] = 1.0
+            lower, cone_mu = qp.lower, mu
+            omega = residual_scale_omega(qp, w["work"])
+            form = "blocks"
+        threshold = s.tolerance * reference
+
+        def estimate():
+            return block_kernels.power_lipschitz(*ops, s.power_iterations, w["work"],
+                                                 w["work2"], w["x_c"])
+
+        def run(budget, lipschitz):
+            return block_kernels.apgd(*ops, qp.q, lower, cone_mu, weight, omega, gamma,
+                                      lipschitz, threshold, budget, w["x"], w["x_y"], w["x_c"],
+                                      w["g"], w["g_y"], w["g_c"], w["y"], w["candidate"],
+                                      w["best"])
+
+        iterations, residual, converged = self._attempts(form, run, estimate)
+        if s.precondition:
+            gamma *= scale
+        measures = contact_residuals(qp, w["x"], gamma)
+        measure = "largest local-solve velocity change" if s.precondition else "residual"
+        detail = f"{measure} {residual / reference:.2e} of {reference:.3g} m/s > {s.tolerance:.0e}"
+        return self._result(w["x"], gamma, iterations, converged, measures["relative"],
+                            measures["cone"], detail)
+
+    @staticmethod
+    def _result(x, gamma, iterations, converged, relative, violation, detail):
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(gamma))):
             status, detail = SolveStatus.FAILED, "non-finite iterate"
         elif converged:
             status, detail = SolveStatus.SOLVED, ""
         else:
             status = SolveStatus.MAX_ITERATIONS
-            detail = f"relative residual {relative:.2e} > {s.tolerance:.0e}"
-        return SolveResult(x=w["x"].copy(), impulse=gamma, iterations=int(iterations),
+        return SolveResult(x=x.copy(), impulse=gamma, iterations=int(iterations),
                            status=status, residual=float(relative), violation=float(violation),
                            detail=detail)

@@ -5,7 +5,7 @@ x = M^(1/2) v = A^T gamma - q, for the polyhedral rows of eq. (16) (any number p
 friction facets, rolling facets) and the Coulomb cones of eq. (18), 2D and 3D. Each step:
 
 1. one O(nnz) pass copies every contact's rows of A into a dense block with its columns
-   (_gauss_seidel_kernels.gather_blocks) and forms W_c = B_c B_c^T;
+   (qp/blocks.py) and forms W_c = B_c B_c^T;
 2. x = A^T gamma_warm - q from the stepper's warm start (impulses mapped by contact id),
    scaled by the best multiple (dual_solver.scale_warm_start);
 3. sweeps: each contact in turn solves its own small problem exactly against the current x
@@ -36,6 +36,7 @@ import numpy as np
 
 from . import _gauss_seidel_kernels as kernels
 from ._dual_kernels import project
+from .blocks import ContactBlocks
 from .dual_solver import contact_residuals, scale_warm_start, _cone_data
 from .solver import SolveResult, SolveStatus, free_flight
 
@@ -49,20 +50,6 @@ class GaussSeidelSettings:
     parallel: bool = False       # colour the contacts and sweep each colour with prange
 
 
-class _Blocks:
-    """The per-step dense blocks and their offsets, in buffers grown by doubling."""
-
-    def __init__(self):
-        self._arrays = {}
-
-    def array(self, name, size, dtype=np.float64):
-        have = self._arrays.get(name)
-        if have is None or have.shape[0] < size:
-            have = np.empty(max(2 * size, 16), dtype)
-            self._arrays[name] = have
-        return have[:size]
-
-
 class GaussSeidelSolver:
     """Projected Gauss-Seidel with exact local solves (Siconos' NSGS, Chrono's PSOR family),
     warm-started by contact id. `Simulation(model, state, h, solver=GaussSeidelSolver())`."""
@@ -72,35 +59,11 @@ class GaussSeidelSolver:
 
     def __init__(self, settings: GaussSeidelSettings | None = None, **overrides):
         self.settings = settings or GaussSeidelSettings(**overrides)
-        self._blocks = _Blocks()
+        self._blocks = ContactBlocks()
         self.last_colours = 0
 
     def reset(self) -> None:
         """Nothing carries over between solves but the buffers."""
-
-    def _gather(self, qp, exact, mu):
-        b = self._blocks
-        n_contacts = qp.row_start.shape[0] - 1
-        contact_of_row = b.array("contact_of_row", qp.n_rows, np.int64)
-        last_col = b.array("last_col", n_contacts, np.int64)
-        width = b.array("width", n_contacts, np.int64)
-        kernels.block_widths(qp.col_ptr, qp.row_index, qp.row_start, contact_of_row, last_col,
-                             width)
-        block_start = b.array("block_start", n_contacts + 1, np.int64)
-        col_start = b.array("col_start", n_contacts + 1, np.int64)
-        w_start = b.array("w_start", n_contacts + 1, np.int64)
-        kernels.block_offsets(qp.row_start, width, block_start, col_start, w_start)
-        block = b.array("block", int(block_start[-1]))
-        cols = b.array("cols", int(col_start[-1]), np.int64)
-        w = b.array("w", int(w_start[-1]))
-        slot = b.array("slot", n_contacts, np.int64)
-        diagonal = b.array("diagonal", n_contacts, np.bool_)
-        local = b.array("local", 8 * n_contacts).reshape(n_contacts, 8)
-        kernels.gather_blocks(qp.col_ptr, qp.row_index, qp.values, qp.row_start,
-                              contact_of_row, width, block_start, col_start, w_start,
-                              last_col, slot, block, cols, w, diagonal, local, exact, mu)
-        return dict(block=block, cols=cols, w=w, local=local, block_start=block_start,
-                    col_start=col_start, w_start=w_start, width=width, diagonal=diagonal)
 
     def _order(self, qp, blocks, n_contacts):
         order = np.arange(n_contacts, dtype=np.int64)
@@ -125,7 +88,7 @@ class GaussSeidelSolver:
         s = self.settings
         exact, mu = _cone_data(qp)
         n_contacts = qp.row_start.shape[0] - 1
-        blocks = self._gather(qp, exact, mu)
+        blocks = self._blocks.gather(qp, exact, mu)
         order, colour_start = self._order(qp, blocks, n_contacts)
         gamma = np.array(warm_impulse, dtype=float, copy=True)
         if gamma.shape[0] != qp.n_rows or not np.all(np.isfinite(gamma)):
