@@ -213,7 +213,9 @@ def test_block_form_failure_policy():
     assert not result.solved
     assert result.iterations == 3 + 6
     assert result.status == "max iterations"
-    assert "local-solve velocity change" in result.detail and result.residual > 1e-12
+    assert "relative residual" in result.detail and result.residual > 1e-12
+    assert result.residual == pytest.approx(
+        contact_residuals(qp, result.x, result.impulse)["relative"], rel=1e-6)
     retried = DualSolver(tolerance=1e-6, max_iterations=5, retry_factor=400).solve(
         qp, warm_x, np.zeros(qp.n_rows))
     assert retried.solved and retried.iterations > 5

@@ -22,7 +22,10 @@ class NoSolve:
         pass
 
 
-STEP_SOLVERS = ("auto", *SOLVERS, "none")
+# dual_csc: the dual solver on the CSC path everywhere (DualSolver(blocks=False): the exact
+# cone's iteration before its block form and preconditioner), the baseline those are measured
+# against side by side
+STEP_SOLVERS = ("auto", *SOLVERS, "dual_csc", "none")
 
 
 def make_solver(name, tolerance=None, max_iterations=None, dim=3, cone="exact"):
@@ -32,4 +35,8 @@ def make_solver(name, tolerance=None, max_iterations=None, dim=3, cone="exact"):
         return NoSolve()
     if name not in STEP_SOLVERS:
         raise ValueError(f"--solver must be one of: {', '.join(STEP_SOLVERS)} (got {name!r})")
+    if name == "dual_csc":
+        solver = solver_by_name("dual", tolerance, max_iterations)
+        solver.settings.blocks = False
+        return solver
     return solver_by_name(name, tolerance, max_iterations, dim=dim, cone=cone)

@@ -320,12 +320,15 @@ SHAKEN_BED_VERSION = 2              # in the cache file name: bump when the scen
 
 def shaken_bed_simulation(n: int = 1000, solver="dual", tolerance: float | None = None,
                           max_iterations: int | None = None, seed: int = 0,
-                          tiles: int = 1) -> Simulation:
+                          tiles: int = 1, shaken: bool = True) -> Simulation:
     """A Simulation of `scene.presets.shaken_bed(n, tiles=tiles)` at t = 0 with the exact
     cone (eq. 18), h = 1/300 s, the default eps (a quarter of the median radius), restitution
-    off; `solver` is a registered name or a solver object."""
+    off; `solver` is a registered name or a solver object. shaken = False: the box is held
+    still (no drive)."""
     from ..scene.presets import shaken_bed
-    model, state = shaken_bed(n, settle=SHAKEN_BED_SETTLE, seed=seed, tiles=tiles).build()
+    amplitude = dict() if shaken else dict(amplitude=0.0)
+    model, state = shaken_bed(n, settle=SHAKEN_BED_SETTLE, seed=seed, tiles=tiles,
+                              **amplitude).build()
     if isinstance(solver, str):
         solver = make_solver(solver, tolerance, max_iterations)
     return Simulation(model, state, step_size=SHAKEN_BED_STEP, solver=solver, cone="exact")
@@ -350,9 +353,12 @@ class BedCapture:
 
     def simulation(self, solver="dual", tolerance: float | None = None,
                    max_iterations: int | None = None) -> Simulation:
-        """A Simulation continuing from this moment (warm start included) with `solver`."""
+        """A Simulation continuing from this moment (warm start included) with `solver`.
+        From the resting moment the box stays still: the capture is taken where the drive
+        would start (t = SHAKEN_BED_SETTLE), and its first step would be the floor's jump to
+        the drive speed, an impact, not a resting bed."""
         sim = shaken_bed_simulation(self.n, solver, tolerance, max_iterations, self.seed,
-                                    self.tiles)
+                                    self.tiles, shaken=self.phase != "resting")
         sim.state = self.state.copy()
         sim.restore_warm_start(self.warm_keys, self.warm_row_start, self.warm_impulse,
                                self.step_count)

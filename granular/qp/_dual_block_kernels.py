@@ -14,9 +14,8 @@ Preconditioning keeps the cone: gamma_c = D_c y_c with D_c = diag(d_n, d_t, d_t)
 Coulomb cone of mu onto the one of mu' = mu d_n / d_t (`cone_scaling`), so APGD runs on y with
 the blocks' rows scaled by D_c (`scale_rows`) and a Euclidean projection on the widened cone.
 For spheres W_c = B_c B_c^T = diag(a, b, b), and d = W^(-1/2) makes every diagonal block the
-identity (block Jacobi); the stopping measure |W_c^(1/2) (y_c - P(y_c - g~_c))| is then the
-velocity change contact c's exact local solve would make at this iterate (the measure of the
-Gauss-Seidel solver, qp/gauss_seidel.py).
+identity (block Jacobi). The stopping residual is measured in the original variables (the
+common natural-map residual), so the scaling changes the path, not what "converged" means.
 """
 import numpy as np
 from numba import njit
@@ -181,19 +180,23 @@ def project(gamma, row_start, mu):
 
 
 @njit(cache=True, error_model="numpy")
-def residual(gamma, g, row_start, mu, weight, omega):
-    """max_c |weight_c * (gamma_c - P_K(gamma_c - omega g_c))| / omega: the natural-map
-    residual, weighted per row (weight = 1 / D: the local-solve velocity change of the
-    preconditioned problem, module docstring; weight = 1: the plain one)."""
+def residual(y, g_scaled, row_start, mu, scale, inverse, omega):
+    """The natural-map residual of the original variables, max_c |(gamma - P_K(gamma -
+    omega g))_c| / omega with gamma = scale * y and g = inverse * g_scaled (scale = D,
+    inverse = 1 / D of the preconditioned iteration; both 1 without it) and K the Coulomb
+    cones of mu: the dual solver's stopping measure (_dual_kernels.natural_map_residual)."""
     worst = 0.0
     for c in range(row_start.shape[0] - 1):
         r0 = row_start[c]
         nr = row_start[c + 1] - r0
-        a, b, d = _get(gamma, r0, nr)
-        ga, gb, gd = _get(g, r0, nr)
-        pa, pb, pd = _project(a - omega * ga, b - omega * gb, d - omega * gd, nr, mu[c])
-        wa, wb, wd = _get(weight, r0, nr)
-        s = (wa * (a - pa)) ** 2 + (wb * (b - pb)) ** 2 + (wd * (d - pd)) ** 2
+        a, b, d = _get(y, r0, nr)
+        sa, sb, sd = _get(scale, r0, nr)
+        a, b, d = a * sa, b * sb, d * sd
+        ga, gb, gd = _get(g_scaled, r0, nr)
+        ia, ib, id_ = _get(inverse, r0, nr)
+        pa, pb, pd = _project(a - omega * ga * ia, b - omega * gb * ib, d - omega * gd * id_,
+                              nr, mu[c])
+        s = (a - pa) ** 2 + (b - pb) ** 2 + (d - pd) ** 2
         if s > worst:
             worst = s
     return np.sqrt(worst) / omega
@@ -224,9 +227,9 @@ def cone_scaling(w, w_start, row_start, mu, scale, mu_scaled):
 
 
 @njit(cache=True, error_model="numpy")
-def scale_rows(block, block_start, row_start, scale, lower, lower_scaled, weight):
+def scale_rows(block, block_start, row_start, scale, lower, lower_scaled, inverse):
     """B_c <- D_c B_c in place (each block row by its scale), lower_scaled = D l and
-    weight = 1 / D."""
+    inverse = 1 / D."""
     for c in range(row_start.shape[0] - 1):
         r0 = row_start[c]
         nr = row_start[c + 1] - r0
@@ -234,7 +237,7 @@ def scale_rows(block, block_start, row_start, scale, lower, lower_scaled, weight
             block[p] *= scale[r0 + (p - block_start[c]) % nr]
         for i in range(r0, r0 + nr):
             lower_scaled[i] = scale[i] * lower[i]
-            weight[i] = 1.0 / scale[i]
+            inverse[i] = 1.0 / scale[i]
 
 
 # ---- APGD -------------------------------------------------------------------------------
@@ -254,20 +257,21 @@ def _step(y, g_y, step, row_start, mu, candidate):
 
 
 @njit(cache=True, error_model="numpy")
-def apgd(rows, block, cols, block_start, col_start, row_start, q, lower, mu, weight, omega,
-         gamma, lipschitz, tolerance, max_iterations, x, x_y, x_c, g, g_y, g_c, y, candidate,
-         best):
+def apgd(rows, block, cols, block_start, col_start, row_start, q, lower, mu, mu_original,
+         scale, inverse, omega, gamma, lipschitz, tolerance, max_iterations, x, x_y, x_c, g,
+         g_y, g_c, y, candidate, best):
     """Accelerated projected gradient (_dual_kernels.apgd's iteration: Nesterov steps, the
     curvature test of the quadratic upper model, L relaxed by 0.9 per step, gradient
-    restarts) on the block form, from the warm start in gamma (projected on K first).
-    Stops when residual(weight, omega) <= tolerance.
+    restarts) on the block form (cones of mu: mu' when preconditioned), from the warm start
+    in gamma (projected on K first). Stops when residual(mu_original, scale, inverse, omega)
+    <= tolerance.
 
     On return gamma holds the best iterate seen (lowest residual) and x, g belong to it.
     Returns (iterations, residual, final Lipschitz estimate, converged)."""
     n = gamma.shape[0]
     project(gamma, row_start, mu)
     _evaluate(rows, block, cols, block_start, col_start, row_start, q, lower, gamma, x, g)
-    current = residual(gamma, g, row_start, mu, weight, omega)
+    current = residual(gamma, g, row_start, mu_original, scale, inverse, omega)
     best_residual = current
     best[:] = gamma
     best_is_current = True
@@ -296,7 +300,7 @@ def apgd(rows, block, cols, block_start, col_start, row_start, q, lower, mu, wei
             if curvature <= L * quadratic or L > 1e30:
                 break
             L *= 2.0
-        current = residual(candidate, g_c, row_start, mu, weight, omega)
+        current = residual(candidate, g_c, row_start, mu_original, scale, inverse, omega)
         if current <= tolerance:
             gamma[:] = candidate
             x[:] = x_c

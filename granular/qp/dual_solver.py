@@ -16,15 +16,12 @@ impulses of eq. 18). A A^T is never formed. Two forms:
   keeps the cone a cone.
 * polyhedral rows (eq. 16, rolling facets): A in CSC (_dual_kernels.py).
 
-Stopping rule. Preconditioned: the largest velocity change |W_c^(1/2) (y_c - P(y_c - g~_c))|
-that contact c's own exact local solve would make at the iterate (for spheres exactly the
-Gauss-Seidel solver's measure) at most  tolerance * v_load, v_load = max(|A (-q)|_inf,
-max l^+) the speeds the step asks of touching contacts (gravity's h g, a wall's drive, a
-penetration's recovery; qp/gauss_seidel.py). Otherwise (CSC, or blocks unpreconditioned):
-the natural-map residual  max_c |(gamma - P_K(gamma - omega g))_c| / omega  (omega =
-1 / max_i (A A^T)_ii) at most  tolerance * v_ref, v_ref = max(|l|_inf, |A (-q)|_inf), which
-includes the approach allowance eps/h of contacts not yet touching. SolveResult.residual is
-the common relative natural-map residual (contact_residuals) either way.
+Stopping rule (both forms): the natural-map residual of the original variables
+max_c |(gamma - P_K(gamma - omega g))_c| / omega  (velocity units, omega = 1 / max_i
+(A A^T)_ii) at most  tolerance * v_ref, v_ref = max(|l|_inf, |A (-q)|_inf) the largest
+free-motion or gap-closing contact velocity (the analogue of OSQP's relative tolerance); it
+is SolveResult.residual, the measure every solver reports (qp/solver.py). (The Gauss-Seidel
+solver's local measure over v_load was tried here and not kept: docs/solvers.md.)
 
 Failure policy (as OSQPSolver): a solve that misses the tolerance within max_iterations is
 retried from its best iterate with retry_factor times the iterations and a fresh Lipschitz
@@ -39,14 +36,13 @@ import numpy as np
 
 from . import _dual_kernels as kernels
 from . import _dual_block_kernels as block_kernels
-from . import _gauss_seidel_kernels as gs_kernels
 from .blocks import ContactBlocks
 from .solver import SolveResult, SolveStatus, free_flight
 
 
 @dataclass
 class DualSettings:
-    tolerance: float = 1e-6      # of v_load or v_ref, by the form (module docstring)
+    tolerance: float = 1e-6      # relative natural-map residual (see the module docstring)
     max_iterations: int = 5000
     retry_factor: int = 5
     power_iterations: int = 8    # for the first Lipschitz estimate (later solves reuse theirs)
@@ -187,7 +183,7 @@ class DualSolver:
     def _solve_csc(self, qp, exact, mu, gamma, w):
         s = self.settings
         omega = residual_scale_omega(qp, w["work"])
-        threshold = s.tolerance * _reference_velocity(qp, w["work"])
+        v_ref = _reference_velocity(qp, w["work"])
         kernels.transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q, w["x"])
         scale_warm_start(qp, gamma, w["x"])
 
@@ -199,11 +195,12 @@ class DualSolver:
         def run(budget, lipschitz):
             return kernels.apgd(
                 True, qp.col_ptr, qp.row_index, qp.values, qp.q, qp.lower, qp.row_start, mu,
-                exact, gamma, lipschitz, omega, False, threshold, budget, *self._loop(w))
+                exact, gamma, lipschitz, omega, False, s.tolerance * v_ref, budget,
+                *self._loop(w))
 
         iterations, residual, converged = self._attempts("csc", run, estimate)
         violation = kernels.cone_violation(w["g"], qp.row_start, mu, exact)
-        relative = residual / max(threshold / s.tolerance, 1e-300)
+        relative = residual / v_ref
         detail = f"relative residual {relative:.2e} > {s.tolerance:.0e}"
         return self._result(w["x"], gamma, iterations, converged, relative, violation, detail)
 
@@ -215,54 +212,48 @@ class DualSolver:
     def _solve_blocks(self, qp, mu, gamma, w):
         """The exact cone on the contacts' dense blocks (_dual_block_kernels.py);
         preconditioned (the default): APGD on y = D^-1 gamma with each block's rows scaled
-        by D_c and the cone widened to mu', stopping when no contact's own local solve
-        would change its velocity by more than tolerance x v_load (module docstring)."""
+        by D_c and the cone widened to mu'. Same stopping rule as the CSC path."""
         s = self.settings
         b = self._blocks.gather(qp, True, mu)
         sizes = np.diff(qp.row_start)
-        rows = int(sizes[0]) if sizes.size and np.all(sizes == sizes[0]) else block_kernels.MIXED
+        rows = int(sizes[0]) if np.all(sizes == sizes[0]) else block_kernels.MIXED
         ops = (rows, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start)
+        omega = residual_scale_omega(qp, w["work"])
+        v_ref = _reference_velocity(qp, w["work"])
         block_kernels.transpose_times_minus(*ops, gamma, qp.q, w["x"])
         scale_warm_start(qp, gamma, w["x"])
-        weight = self._blocks.array("weight", qp.n_rows)
+        scale = self._blocks.array("scale", qp.n_rows)
+        inverse = self._blocks.array("inverse", qp.n_rows)
         if s.precondition:
-            reference = gs_kernels.load_speed(b["block"], b["cols"], qp.row_start,
-                                              b["block_start"], b["col_start"], b["width"],
-                                              qp.lower, qp.q)
-            scale = self._blocks.array("scale", qp.n_rows)
             lower = self._blocks.array("lower", qp.n_rows)
             cone_mu = self._blocks.array("mu", mu.shape[0])
             block_kernels.cone_scaling(b["w"], b["w_start"], qp.row_start, mu, scale, cone_mu)
             block_kernels.scale_rows(b["block"], b["block_start"], qp.row_start, scale,
-                                     qp.lower, lower, weight)
+                                     qp.lower, lower, inverse)
             gamma /= scale
-            omega, form = 1.0, "blocks, preconditioned"
+            form = "blocks, preconditioned"
         else:
-            reference = _reference_velocity(qp, w["work"])
-            weight[:] = 1.0
-            lower, cone_mu = qp.lower, mu
-            omega = residual_scale_omega(qp, w["work"])
-            form = "blocks"
-        threshold = s.tolerance * reference
+            scale[:] = 1.0
+            inverse[:] = 1.0
+            lower, cone_mu, form = qp.lower, mu, "blocks"
 
         def estimate():
             return block_kernels.power_lipschitz(*ops, s.power_iterations, w["work"],
                                                  w["work2"], w["x_c"])
 
         def run(budget, lipschitz):
-            return block_kernels.apgd(*ops, qp.q, lower, cone_mu, weight, omega, gamma,
-                                      lipschitz, threshold, budget, w["x"], w["x_y"], w["x_c"],
-                                      w["g"], w["g_y"], w["g_c"], w["y"], w["candidate"],
-                                      w["best"])
+            return block_kernels.apgd(*ops, qp.q, lower, cone_mu, mu, scale, inverse, omega,
+                                      gamma, lipschitz, s.tolerance * v_ref, budget, w["x"],
+                                      w["x_y"], w["x_c"], w["g"], w["g_y"], w["g_c"], w["y"],
+                                      w["candidate"], w["best"])
 
         iterations, residual, converged = self._attempts(form, run, estimate)
-        if s.precondition:
-            gamma *= scale
-        measures = contact_residuals(qp, w["x"], gamma)
-        measure = "largest local-solve velocity change" if s.precondition else "residual"
-        detail = f"{measure} {residual / reference:.2e} of {reference:.3g} m/s > {s.tolerance:.0e}"
-        return self._result(w["x"], gamma, iterations, converged, measures["relative"],
-                            measures["cone"], detail)
+        gamma *= scale
+        w["g"] *= inverse             # the contact velocities A x - l of the answer
+        violation = kernels.cone_violation(w["g"], qp.row_start, mu, True)
+        relative = residual / v_ref
+        detail = f"relative residual {relative:.2e} > {s.tolerance:.0e}"
+        return self._result(w["x"], gamma, iterations, converged, relative, violation, detail)
 
     @staticmethod
     def _result(x, gamma, iterations, converged, relative, violation, detail):
