@@ -20,6 +20,8 @@ common natural-map residual), so the scaling changes the path, not what "converg
 import numpy as np
 from numba import njit
 
+from ._dual_kernels import _copy
+
 MIXED = 0      # `rows` when contacts differ in their number of rows (1, 2 or 3)
 
 
@@ -273,15 +275,15 @@ def apgd(rows, block, cols, block_start, col_start, row_start, q, lower, mu, mu_
     _evaluate(rows, block, cols, block_start, col_start, row_start, q, lower, gamma, x, g)
     current = residual(gamma, g, row_start, mu_original, scale, inverse, omega)
     best_residual = current
-    best[:] = gamma
+    _copy(gamma, best)
     best_is_current = True
     if current <= tolerance:
         return 0, current, lipschitz, True
     L = lipschitz
     theta = 1.0
-    y[:] = gamma
-    x_y[:] = x
-    g_y[:] = g
+    _copy(gamma, y)
+    _copy(x, x_y)
+    _copy(g, g_y)
     iterations = 0
     converged = False
     for it in range(max_iterations):
@@ -302,9 +304,9 @@ def apgd(rows, block, cols, block_start, col_start, row_start, q, lower, mu, mu_
             L *= 2.0
         current = residual(candidate, g_c, row_start, mu_original, scale, inverse, omega)
         if current <= tolerance:
-            gamma[:] = candidate
-            x[:] = x_c
-            g[:] = g_c
+            _copy(candidate, gamma)
+            _copy(x_c, x)
+            _copy(g_c, g)
             best_residual = current
             best_is_current = True
             converged = True
@@ -334,6 +336,6 @@ def apgd(rows, block, cols, block_start, col_start, row_start, q, lower, mu, mu_
         theta = theta_new
         L *= 0.9
     if not best_is_current:
-        gamma[:] = best
+        _copy(best, gamma)
         _evaluate(rows, block, cols, block_start, col_start, row_start, q, lower, gamma, x, g)
     return iterations, best_residual, L, converged
