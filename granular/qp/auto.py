@@ -10,10 +10,12 @@ by side (docs/solvers.md, "Choosing a solver" and "What accuracy costs on the sh
 * exact cone (eq. 18), 2D: the dual solver (the 2D exact cone is the two-facet polyhedral one).
 * exact cone, 3D: the dual solver at relative tolerance 1e-3 unless the config sets one: the
   knee of the shaken-bed study, where packing fraction, intruder height and penetration are
-  within what a user reads. Gauss-Seidel is 3x cheaper on a resting bed but plateaus near
-  3e-3 once the bed is shaken: it ended a fifth of the study's steps at its sweep cap, and 8
-  of the first 55 steps of the 3D Brazil nut went to the Clarabel fallback, so auto does not
-  choose it; it stays available by name.
+  within what a user reads. Since its block form and block-Jacobi preconditioner (issue 11)
+  it stops on the same relative residual, so the knee keeps its meaning, and it costs 2.5x
+  less per iteration and 1.6x fewer iterations on the shaken bed than the CSC iteration the
+  study measured. Gauss-Seidel plateaus near 3e-3 once the bed is shaken: it ended a fifth
+  of the study's steps at its sweep cap, and 8 of the first 55 steps of the 3D Brazil nut
+  went to the Clarabel fallback, so auto does not choose it; it stays available by name.
 
 The factory returns the chosen solver itself (its name is the real solver's, so log.jsonl
 says which one ran).
