@@ -180,7 +180,8 @@ def load_config(source, overrides=(), name: str | None = None) -> dict:
     elif not NAME_PATTERN.fullmatch(config["name"]):
         raise ConfigError(f"name: got {shown(config['name'])}; expected 1 to 100 letters, "
                           f"digits, - and _ (it names the run directory)")
-    _fill_defaults(config)
+    base = Path(source).parent if isinstance(source, (str, Path)) else Path.cwd()
+    _fill_defaults(config, base)
     _check_consistency(config)
     return config
 
@@ -255,10 +256,11 @@ def _check_speeds(config: dict) -> None:
                               f"{speed:.3g} m/s, faster than light")
 
 
-def _fill_defaults(config: dict) -> None:
+def _fill_defaults(config: dict, base: Path) -> None:
     """Defaults that follow from other keys: the default material, a body group's size from
-    its radius, a region and the domain from the box, the frame interval from the duration.
-    Fills only what it can; _check_consistency then says what is still missing or wrong."""
+    its radius, a file group's absolute path (relative ones from `base`) and count, a region
+    and the domain from the box, the frame interval from the duration. Fills only what it
+    can; _check_consistency then says what is still missing or wrong."""
     if config["paper"]["example"] != "none":
         return
     names = [m["name"] for m in config["materials"]]
@@ -269,10 +271,12 @@ def _fill_defaults(config: dict) -> None:
     container = config["container"]
     box = container["kind"] == "box" and container["lower"] is not None \
         and container["upper"] is not None
-    for group in config["bodies"]:
+    for i, group in enumerate(config["bodies"]):
         if group["radius"] is not None:
             group["size"]["distribution"], group["size"]["value"] = "mono", group["radius"]
-        if group["kind"] == "single":
+        if group["kind"] == "file":
+            _fill_file_group(group, f"bodies.{i}", config["dim"], base)
+        elif group["kind"] == "single":
             group["count"] = 1
         elif box:
             region = group["region"]
@@ -287,6 +291,23 @@ def _fill_defaults(config: dict) -> None:
     output = config["output"]
     if output["frame_interval"] is None:
         output["frame_interval"] = max(run["duration"] / 100.0, run["step_size"])
+
+
+def _fill_file_group(group: dict, key: str, dim: int, base: Path) -> None:
+    from ..scene.from_file import read_bodies
+
+    source = group["file"]
+    if source["path"] is None:
+        raise ConfigError(f"{key}.file.path: missing; a file group reads its bodies from it")
+    source["path"] = str((base / Path(source["path"]).expanduser()).resolve())
+    bodies = read_bodies(source["path"], source["format"], dim, source["frame"], f"{key}.file")
+    if bodies.radius is None and group["radius"] is None:
+        raise ConfigError(f"{key}.radius: missing; {source['path']!r} has no radius column, "
+                          f"so the group's radius must be given")
+    if bodies.radius is not None and group["radius"] is not None:
+        raise ConfigError(f"{key}.radius: the file {source['path']!r} gives every body's "
+                          f"radius; leave {key}.radius out")
+    group["count"] = bodies.count
 
 
 def _check_consistency(config: dict) -> None:
@@ -327,8 +348,9 @@ def _check_consistency(config: dict) -> None:
         key = f"bodies.{i}"
         known_material(f"{key}.material", group["material"])
         size = group["size"]
-        needed = dict(mono=("value",), bi=("small", "large"), uniform=("min", "max"),
-                      lognormal=("median",))[size["distribution"]]
+        needed = () if group["kind"] == "file" else dict(
+            mono=("value",), bi=("small", "large"), uniform=("min", "max"),
+            lognormal=("median",))[size["distribution"]]
         for k in needed:
             if size[k] is None:
                 raise ConfigError(f"{key}.size.{k}: missing for distribution "
@@ -339,7 +361,7 @@ def _check_consistency(config: dict) -> None:
         if group["kind"] == "single":
             if group["position"] is None:
                 raise ConfigError(f"{key}.position: missing; a single body needs its centre")
-        else:
+        elif group["kind"] != "file":
             region = group["region"]
             if region["lower"] is None or region["upper"] is None:
                 raise ConfigError(f"{key}.region: missing; give lower and upper (there is "

@@ -75,22 +75,45 @@ FRICTION_PAIR = Section("friction_pairs", "", [
     Field("friction", "float", "mu of this pair (overrides min(mu_a, mu_b))", minimum=0),
 ])
 
+BODY_FILE = Section("file", "Where a `kind: file` group's bodies come from: centres and radii "
+                    "(and velocities where the file has them) of a packing written before, e.g. "
+                    "a settled bed reused across runs and codes (`granular compare` hands the "
+                    "peers these same bodies). Formats: **csv**, a header row naming the "
+                    "columns `x,y,z` (2D: `x,y`; required), `radius` (else the group's "
+                    "`radius`), `vx,vy,vz` and `wx,wy,wz` (2D: `vx,vy`, `w`), one body per "
+                    "row, `#` lines skipped; **liggghts**, a LIGGGHTS/LAMMPS data file of "
+                    "atom_style granular or sphere (Atoms lines `id type diameter density x y "
+                    "z`, optional image flags; an optional Velocities section `id vx vy vz wx "
+                    "wy wz`; bodies ordered by atom id; the per-atom density is not used: "
+                    "masses come from the group's material); **trajectory**, a granular "
+                    "trajectory.h5 (read by granular.io.hdf5), the bodies of one frame with "
+                    "their velocities. Numbers are taken as written: a run started from a file "
+                    "begins at exactly its positions.", [
+    Field("path", "str", "the file; a relative path is taken from the config file's "
+          "directory (from the working directory for a config given as a mapping)", None),
+    Field("format", "choice", "auto: from the suffix (.csv; .data, .dat: liggghts; .h5, "
+          ".hdf5: trajectory)", "auto", choices=("auto", "csv", "liggghts", "trajectory")),
+    Field("frame", "int", "frame of a trajectory.h5 (negative: from the end; -1 the last)", -1),
+])
+
 BODY_GROUP = Section("bodies", "", [
     Field("kind", "choice", "lattice: rows from the region's floor up; random: random "
           "non-overlapping; pour: random in the region (put it high) and let it fall during "
-          "`settle`; single: one body at `position`", choices=("lattice", "random", "pour",
-                                                            "single")),
-    Field("count", "int", "number of bodies (lattice, random, pour)", 1, minimum=1,
-          maximum=100_000_000),
+          "`settle`; single: one body at `position`; file: the bodies of `file.path`",
+          choices=("lattice", "random", "pour", "single", "file")),
+    Field("count", "int", "number of bodies (lattice, random, pour; a file group: as many "
+          "as the file holds)", 1, minimum=1, maximum=100_000_000),
     Field("radius", "float|null", "radius of every body (shorthand for size: mono)", None, "m",
           minimum=0, exclusive_minimum=True),
     SIZE,
     REGION,
     Field("position", "vector|", "centre of a single body", None, "m"),
-    Field("velocity", "vector|", "initial velocity of every body of the group", None, "m/s"),
+    Field("velocity", "vector|", "initial velocity of every body of the group (a file "
+          "group: instead of the file's)", None, "m/s"),
     Field("material", "str", "material name", "default"),
     Field("spacing_factor", "float", "lattice spacing over the largest diameter", 1.05,
           minimum=1.0),
+    BODY_FILE,
 ])
 
 CONTAINER = Section("container", "The walls around the bodies.", [

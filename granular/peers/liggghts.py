@@ -46,6 +46,11 @@ def _g(x: float) -> str:
     return f"{float(x):.12g}"
 
 
+def _exact(x: float) -> str:
+    """A number the reader parses back to the same double."""
+    return f"{float(x):.17g}"
+
+
 def _domain(scene: PeerScene) -> tuple[np.ndarray, np.ndarray]:
     """A box holding the container (and the drive's travel) with room above an open top."""
     span = scene.box_upper - scene.box_lower
@@ -66,12 +71,12 @@ def write_data(scene: PeerScene, path: Path) -> Path:
     for i in range(scene.body_count):
         density = scene.mass[i] / (4 / 3 * np.pi * scene.radius[i]**3)
         x, y, z = scene.position[i]
-        lines.append(f"{i + 1} {scene.body_material[i] + 1} {_g(2 * scene.radius[i])} "
-                     f"{_g(density)} {_g(x)} {_g(y)} {_g(z)}")
+        lines.append(f"{i + 1} {scene.body_material[i] + 1} {_exact(2 * scene.radius[i])} "
+                     f"{_exact(density)} {_exact(x)} {_exact(y)} {_exact(z)}")
     lines += ["", "Velocities", ""]
     for i in range(scene.body_count):
         vx, vy, vz = scene.velocity[i]
-        lines.append(f"{i + 1} {_g(vx)} {_g(vy)} {_g(vz)} 0 0 0")
+        lines.append(f"{i + 1} {_exact(vx)} {_exact(vy)} {_exact(vz)} 0 0 0")
     path.write_text("\n".join(lines) + "\n")
     return path
 

@@ -5,6 +5,7 @@ import numpy as np
 
 from ..config.schema import ConfigError
 from .builder import Scene
+from .from_file import read_bodies
 from .generators import lattice_fill, random_pack
 
 G = 9.81
@@ -25,7 +26,7 @@ def sample_radii(size: dict, count: int, rng) -> np.ndarray:
     return np.clip(radii, size["min"] or 0.0, size["max"] or np.inf)
 
 
-def _check_inside_container(container: dict, positions, radii, key: str) -> None:
+def _check_inside_container(container: dict, positions, radii, key: str, where: str) -> None:
     """A body that starts through a wall of the box would be thrown back in at the recovery
     speed: refused (above an open top is fine: it falls in)."""
     if container["kind"] != "box":
@@ -39,10 +40,24 @@ def _check_inside_container(container: dict, positions, radii, key: str) -> None
     outside = np.flatnonzero(np.any(below | above, axis=1))
     if outside.size:
         k = int(outside[0])
-        where = "position" if len(positions) == 1 else "region"
         raise ConfigError(f"{key}.{where}: body {k} of the group (centre "
                           f"{positions[k].tolist()}, radius {radii[k]:g}) reaches outside the "
                           f"container box {container['lower']} .. {container['upper']}")
+
+
+def _placed(group: dict, radii, placed_x, placed_r, rng, key: str) -> np.ndarray:
+    """Centres of a generated group (single, lattice, random, pour) clear of earlier bodies."""
+    if group["kind"] == "single":
+        return np.array([group["position"]])
+    lower = np.array(group["region"]["lower"])
+    upper = np.array(group["region"]["upper"])
+    try:
+        if group["kind"] == "lattice":
+            return lattice_fill(lower, upper, radii, group["spacing_factor"], placed_x,
+                                placed_r, rng)
+        return random_pack(lower, upper, radii, rng, obstacles=(placed_x, placed_r))
+    except ValueError as error:
+        raise ConfigError(f"{key}: {error}") from None
 
 
 def build_scene(config: dict) -> Scene:
@@ -67,25 +82,24 @@ def build_scene(config: dict) -> Scene:
     placed_r = np.zeros(0)
     for i, group in enumerate(config["bodies"]):
         key = f"bodies.{i}"
-        radii = sample_radii(group["size"], group["count"], rng)
-        if group["kind"] == "single":
-            positions = np.array([group["position"]])
-        else:
-            lower = np.array(group["region"]["lower"])
-            upper = np.array(group["region"]["upper"])
-            try:
-                if group["kind"] == "lattice":
-                    positions = lattice_fill(lower, upper, radii, group["spacing_factor"],
-                                             placed_x, placed_r, rng)
-                else:
-                    positions = random_pack(lower, upper, radii, rng, obstacles=(placed_x,
-                                                                                 placed_r))
-            except ValueError as error:
-                raise ConfigError(f"{key}: {error}") from None
-        _check_inside_container(config["container"], positions, radii, key)
         velocity = None if group["velocity"] is None else np.array(group["velocity"])
+        spin = None
+        if group["kind"] == "file":
+            source = group["file"]
+            bodies = read_bodies(source["path"], source["format"], dim, source["frame"],
+                                 f"{key}.file")
+            positions = bodies.position
+            radii = bodies.radius if bodies.radius is not None else \
+                np.full(bodies.count, group["radius"])
+            if velocity is None:
+                velocity, spin = bodies.velocity, bodies.angular_velocity
+        else:
+            radii = sample_radii(group["size"], group["count"], rng)
+            positions = _placed(group, radii, placed_x, placed_r, rng, key)
+        where = dict(single="position", file="file.path").get(group["kind"], "region")
+        _check_inside_container(config["container"], positions, radii, key, where)
         try:            # e.g. a radius so small that the mass or inertia underflows to 0
-            scene.add_bodies(positions, radii, velocity, material=group["material"])
+            scene.add_bodies(positions, radii, velocity, spin, material=group["material"])
         except ValueError as error:
             raise ConfigError(f"{key}: {error}") from None
         placed_x = np.vstack([placed_x, positions])
