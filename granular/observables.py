@@ -7,8 +7,13 @@ when there is none. A body's height is its centre's height.
 - intruder_height: the intruder's centre height per frame; the intruder is the largest body
   unless given.
 - bed_height: a quantile (default 0.9) of the other bodies' centre heights per frame.
-- rise_time: the first time the intruder's height reaches bed_height (same quantile),
-  linearly interpolated between frames; NaN if it never does.
+- surface_height: the bed's surface layer per frame, the mean of centre + radius over the
+  highest `fraction` (default 5 %, at least one) of the other bodies' centres.
+- rise_time: the first time the intruder's top (centre + radius) reaches surface_height,
+  both smoothed over one drive period (running_mean over shake_period; unsmoothed when the
+  floor does not move), linearly interpolated between frames; NaN if it never does. This is
+  what a picture of the bed shows: the intruder surfaced when its top is level with the top
+  layer, whatever the depth of its centre.
 - segregation_index: for two size classes (split at the widest gap in the sorted radii),
   S = (<z>_large - <z>_small) / (<z>_large - <z>_small)_segregated, where the denominator is
   the same difference after handing the n_large highest heights of this frame to the large
@@ -70,12 +75,38 @@ def bed_height(trajectory: Trajectory, quantile: float = 0.9,
     return np.quantile(z, quantile, axis=1)
 
 
-def rise_time(trajectory: Trajectory, quantile: float = 0.9,
-              intruder: int | None = None) -> float:
-    """First time the intruder's centre reaches the bed's `quantile` height (interpolated
-    between frames); NaN when it never does."""
+SURFACE_FRACTION = 0.05
+
+
+def surface_height(trajectory: Trajectory, fraction: float = SURFACE_FRACTION,
+                   exclude: int | None = None) -> np.ndarray:
+    """(F,) height of the bed's surface layer: the mean of centre height + radius over the
+    highest `fraction` of the centres of all bodies but `exclude` (at least one body)."""
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f"fraction must be in (0, 1], got {fraction}")
+    z, radius = heights(trajectory), trajectory.radius
+    if exclude is not None and trajectory.body_count > 1:
+        z, radius = np.delete(z, exclude, axis=1), np.delete(radius, exclude)
+    count = max(1, int(round(fraction * radius.size)))
+    highest = np.argsort(z, axis=1)[:, -count:]
+    return np.mean(np.take_along_axis(z, highest, axis=1) + radius[highest], axis=1)
+
+
+def intruder_gap(trajectory: Trajectory, intruder: int | None = None,
+                 fraction: float = SURFACE_FRACTION, smooth: bool = True) -> np.ndarray:
+    """(F,) the intruder's top minus the bed's surface layer, averaged over one drive period
+    when `smooth` and the floor moves: >= 0 once it has surfaced."""
     index = intruder_index(trajectory, intruder)
-    gap = intruder_height(trajectory, index) - bed_height(trajectory, quantile, exclude=index)
+    top = intruder_height(trajectory, index) + trajectory.radius[index]
+    gap = top - surface_height(trajectory, fraction, exclude=index)
+    return running_mean(gap, trajectory.time, shake_period(trajectory)) if smooth else gap
+
+
+def rise_time(trajectory: Trajectory, intruder: int | None = None,
+              fraction: float = SURFACE_FRACTION, smooth: bool = True) -> float:
+    """First time the intruder's top reaches the bed's surface layer, both smoothed over a
+    drive period (module docstring), interpolated between frames; NaN when it never does."""
+    gap = intruder_gap(trajectory, intruder, fraction, smooth)
     reached = np.flatnonzero(gap >= 0.0)
     if reached.size == 0:
         return float("nan")
@@ -193,7 +224,9 @@ def shake_period(trajectory: Trajectory) -> float | None:
 
 def running_mean(values: np.ndarray, time: np.ndarray, window: float | None) -> np.ndarray:
     """Centred moving average over `window` seconds (values unchanged when it spans < 2
-    frames); near the ends the window shrinks."""
+    frames); near the ends the window shrinks. A window of an even number n of frames is
+    n + 1 frames with half weights at both ends, so that it stays centred and still averages
+    a signal of period n frames to its mean."""
     values = np.asarray(values, dtype=float)
     if window is None or values.size < 2:
         return values
@@ -201,7 +234,9 @@ def running_mean(values: np.ndarray, time: np.ndarray, window: float | None) -> 
     n = int(round(window / dt))
     if n < 2:
         return values
-    kernel = np.ones(n)
+    kernel = np.ones(n + 1 - n % 2)
+    if n % 2 == 0:
+        kernel[[0, -1]] = 0.5
     total = np.convolve(values, kernel, mode="same")
     count = np.convolve(np.ones_like(values), kernel, mode="same")
     return total / count

@@ -9,10 +9,10 @@ re-exports.
 """
 from granular.observables import (bed_height, floor_height, heights, intruder_height,
                                   intruder_index, kinetic_energy, packing_fraction, rise_time,
-                                  segregation_index, size_classes)
+                                  segregation_index, size_classes, surface_height)
 from .trajectory import Trajectory, load_trajectory
 from .plots import plot_summary
 
 __all__ = ["Trajectory", "load_trajectory", "bed_height", "floor_height", "heights",
            "intruder_height", "intruder_index", "kinetic_energy", "packing_fraction",
-           "rise_time", "segregation_index", "size_classes", "plot_summary"]
+           "rise_time", "segregation_index", "size_classes", "surface_height", "plot_summary"]

@@ -28,27 +28,29 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def _draw_intruder(ax, trajectory: Trajectory, quantile: float) -> float:
-    """Intruder and bed heights on `ax` (means over a shake where the box shakes); returns
-    the rise time."""
+def _draw_intruder(ax, trajectory: Trajectory) -> float:
+    """The intruder's top and the bed's surface layer on `ax` (means over a shake where the
+    box shakes: the curves the rise time is read from, observables.rise_time); returns the
+    rise time."""
     nut = obs.intruder_index(trajectory)
     t = trajectory.time
-    intruder = obs.intruder_height(trajectory, nut)
-    bed = obs.bed_height(trajectory, quantile, exclude=nut)
+    top = obs.intruder_height(trajectory, nut) + trajectory.radius[nut]
+    surface = obs.surface_height(trajectory, exclude=nut)
     period = obs.shake_period(trajectory)
-    label_intruder = f"intruder (body {nut}, r = {trajectory.radius[nut]:.3g} m) centre"
-    label_bed = f"bed height ({quantile:.0%} of the other centres)"
-    if period is not None and obs.running_mean(bed, t, period) is not bed:
-        ax.plot(t, intruder, color="tab:red", alpha=0.25, linewidth=0.8)
-        ax.plot(t, bed, color="tab:blue", alpha=0.25, linewidth=0.8)
-        ax.plot(t, obs.running_mean(intruder, t, period), color="tab:red", linewidth=2,
+    label_intruder = f"intruder (body {nut}, r = {trajectory.radius[nut]:.3g} m) top"
+    label_bed = (f"bed surface (highest {obs.SURFACE_FRACTION:.0%} of the other centres "
+                 "+ their radius)")
+    if period is not None and obs.running_mean(surface, t, period) is not surface:
+        ax.plot(t, top, color="tab:red", alpha=0.25, linewidth=0.8)
+        ax.plot(t, surface, color="tab:blue", alpha=0.25, linewidth=0.8)
+        ax.plot(t, obs.running_mean(top, t, period), color="tab:red", linewidth=2,
                 label=label_intruder + f", mean over a shake ({period:.3g} s)")
-        ax.plot(t, obs.running_mean(bed, t, period), color="tab:blue", linewidth=2,
+        ax.plot(t, obs.running_mean(surface, t, period), color="tab:blue", linewidth=2,
                 label=label_bed + ", same mean")
     else:
-        ax.plot(t, intruder, color="tab:red", label=label_intruder)
-        ax.plot(t, bed, color="tab:blue", alpha=0.7, label=label_bed)
-    rise = obs.rise_time(trajectory, quantile, nut)
+        ax.plot(t, top, color="tab:red", label=label_intruder)
+        ax.plot(t, surface, color="tab:blue", alpha=0.7, label=label_bed)
+    rise = obs.rise_time(trajectory, nut)
     if np.isfinite(rise):
         ax.axvline(rise, color="k", linestyle="--", linewidth=1,
                    label=f"rise time {rise:.3g} s")
@@ -59,16 +61,15 @@ def _draw_intruder(ax, trajectory: Trajectory, quantile: float) -> float:
     return rise
 
 
-def plot_intruder(trajectory: Trajectory, path: Path, quantile: float = 0.9) -> Path:
+def plot_intruder(trajectory: Trajectory, path: Path) -> Path:
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.8))
-    rise = _draw_intruder(ax, trajectory, quantile)
+    rise = _draw_intruder(ax, trajectory)
     ax.set_title("Intruder height" + ("" if np.isfinite(rise) else " (it has not surfaced)"))
     return _save(fig, path)
 
 
-def plot_overview(trajectory: Trajectory, path: Path, quantile: float = 0.9,
-                  count: int = 4) -> Path:
+def plot_overview(trajectory: Trajectory, path: Path, count: int = 4) -> Path:
     """The run at a glance: snapshots across the run above the intruder's height."""
     plt = _pyplot()
     builder = SceneBuilder(trajectory)
@@ -81,7 +82,7 @@ def plot_overview(trajectory: Trajectory, path: Path, quantile: float = 0.9,
         draw_matplotlib(fig.add_subplot(grid[0, i]), scene, trajectory.dim, low, high,
                         f"t = {scene.time:.4g} s")
     ax = fig.add_subplot(grid[1, :])
-    rise = _draw_intruder(ax, trajectory, quantile)
+    rise = _draw_intruder(ax, trajectory)
     n = trajectory.body_count
     fig.suptitle(f"{n} {'disks' if trajectory.dim == 2 else 'spheres'}, h = "
                  f"{trajectory.step_size:g} s; intruder in red"
@@ -181,8 +182,8 @@ def plot_summary(run_dir, out_dir=None, quantile: float = 0.9) -> list[Path]:
     out = Path(out_dir) if out_dir is not None else \
         (run_dir if run_dir.is_dir() else run_dir.parent) / "plots"
     out.mkdir(parents=True, exist_ok=True)
-    written = [plot_overview(trajectory, out / "overview.png", quantile),
-               plot_intruder(trajectory, out / "intruder_height.png", quantile),
+    written = [plot_overview(trajectory, out / "overview.png"),
+               plot_intruder(trajectory, out / "intruder_height.png"),
                plot_segregation(trajectory, out / "segregation.png"),
                plot_packing(trajectory, out / "packing_fraction.png", quantile),
                plot_energy(trajectory, out / "kinetic_energy.png"),

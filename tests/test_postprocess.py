@@ -8,6 +8,7 @@ h5py = pytest.importorskip("h5py")
 
 import postprocess as pp  # noqa: E402
 from granular.cli import main  # noqa: E402
+from granular.observables import shake_period  # noqa: E402
 
 
 def write_trajectory(path, time, position, radius, wall_point, wall_normal, groups,
@@ -66,7 +67,8 @@ def lattice_2d(columns, rows, r):
 def rising_run(tmp_path):
     """A static 2D bed of 10 x 11 disks (r = 0.5, centres at y = 0.5 .. 10.5) in a box that
     moves up and down, and an intruder (r = 1.5) whose height above the floor rises as
-    1 + 0.5 t. The bed's 90 % height is 9.5 (row 10), reached at t = 17 s."""
+    1 + 0.5 t. The bed's surface layer (its top row's centres + r) is at 11.0, which the
+    intruder's top 2.5 + 0.5 t reaches at t = 17 s."""
     frames = 41
     time = np.linspace(0.0, 20.0, frames)
     floor = 0.3 * np.sin(2 * np.pi * 0.5 * time)
@@ -88,12 +90,50 @@ def test_intruder_height_and_rise_time(rising_run):
     np.testing.assert_allclose(pp.floor_height(t), 0.3 * np.sin(np.pi * t.time), atol=1e-12)
     np.testing.assert_allclose(pp.intruder_height(t), 1.0 + 0.5 * t.time, atol=1e-12)
     np.testing.assert_allclose(pp.bed_height(t, exclude=t.body_count - 1), 9.5)
+    np.testing.assert_allclose(pp.surface_height(t, exclude=t.body_count - 1), 11.0)
     assert pp.rise_time(t) == pytest.approx(17.0)
-    assert pp.rise_time(t, quantile=0.5) == pytest.approx((5.5 - 1.0) / 0.5)
+    # the surface as the mean of every centre + r (5.5 + 0.5): the top reaches 6 at t = 7 s
+    assert pp.rise_time(t, fraction=1.0) == pytest.approx(7.0)
     assert pp.rise_time(t, intruder=t.body_count - 2) == pytest.approx(0.0)   # a top-row disk
     translational, rotational = pp.kinetic_energy(t)
     np.testing.assert_allclose(translational, 0.5 * 9.0 * 0.25)
     np.testing.assert_allclose(rotational, 0.0)
+
+
+def test_rise_time_is_read_from_the_mean_over_a_drive_period(rising_run):
+    """An intruder bobbing by 2 with the drive (period 2 s) about the rise of rising_run:
+    its top first touches the surface rising to the crest at t = 14.5 s; averaged over a period it
+    reaches it at t = 17 s, as the unbobbed one."""
+    t = pp.load_trajectory(rising_run)
+    time = np.linspace(0.0, 20.0, 801)
+    t.time = time
+    t.position = np.repeat(t.position[:1], time.size, axis=0)
+    t.wall_point = np.repeat(t.wall_point[:1], time.size, axis=0)
+    floor = 0.3 * np.sin(np.pi * time)
+    t.wall_point[:, :, 1] += floor[:, None] - t.wall_point[0, 0, 1]
+    t.position[:, :-1, 1] += (floor - floor[0])[:, None]
+    t.position[:, -1, 1] = floor + 1.0 + 0.5 * time + 2.0 * np.sin(np.pi * time)
+    assert shake_period(t) == pytest.approx(2.0, rel=0.01)
+    assert pp.rise_time(t) == pytest.approx(17.0, abs=0.05)
+    unsmoothed = pp.rise_time(t, smooth=False)
+    assert 14.0 < unsmoothed < 14.5
+    # where 1 + 0.5 t + 2 sin(pi t) + 1.5 first reaches 11, on the way to that crest
+    crest = np.linspace(14.0, 14.5, 100001)
+    first = crest[np.argmax(2.5 + 0.5 * crest + 2.0 * np.sin(np.pi * crest) >= 11.0)]
+    assert unsmoothed == pytest.approx(first, abs=1e-3)
+
+
+def test_a_large_intruder_level_with_the_surface_has_surfaced(rising_run):
+    """The old criterion (intruder centre at the bed's 90 % centre height, 9.5) misses a large
+    intruder whose top is level with the top layer while its centre is lower: r = 2.5 with
+    its top at 11.0 has its centre at 8.5."""
+    t = pp.load_trajectory(rising_run)
+    t.radius[-1] = 2.5
+    t.position[:, -1, 1] = pp.floor_height(t) + 8.5
+    assert pp.intruder_height(t)[0] < pp.bed_height(t, exclude=t.body_count - 1)[0]
+    assert pp.rise_time(t) == pytest.approx(0.0)
+    t.position[:, -1, 1] -= 0.2          # 0.2 below the surface: not surfaced
+    assert np.isnan(pp.rise_time(t))
 
 
 def test_never_rises_gives_nan(rising_run):

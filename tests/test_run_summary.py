@@ -33,7 +33,7 @@ def test_a_run_ends_with_steps_wall_time_and_the_intruder(tmp_path, capsys):
     assert line.startswith("granular: 60 steps to t = 0.3 s, all solved, in ")
     # buried under the bed it cannot surface in 1.5 shakes
     assert line.endswith("; the intruder has not surfaced by t = 0.3 s")
-    # dropped from above the bed it is above the bed's 90 % height from the first frame
+    # dropped from above the bed its top is above the bed's surface layer from the first frame
     driver.run(scene(intruder_height=1.5), tmp_path / "on_top")
     assert "the intruder surfaced at t = 0 s" in summary_line(capsys)
 
