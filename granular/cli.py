@@ -63,6 +63,11 @@ class Pictures:
         from postprocess.plots import plot_comparison
         return plot_comparison(runs, out, config)
 
+    @staticmethod
+    def realisations(groups, out, config):
+        from postprocess.plots import plot_realisations
+        return plot_realisations(groups, out, config)
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="granular", description=DESCRIPTION)

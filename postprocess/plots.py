@@ -241,3 +241,41 @@ def plot_comparison(runs, out: Path, config: dict) -> list[Path]:
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+def plot_realisations(groups: dict, out: Path, config: dict) -> list[Path]:
+    """`granular compare --seeds`: every code's intruder top and bed surface, each averaged
+    over a drive period (the curves observables.rise_time reads), the mean over its seeds
+    with the range of the seeds shaded, on shared axes. groups: {code label: [trajectory
+    paths, one per seed]}."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8.5, 5.0))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (label, paths) in enumerate(groups.items()):
+        colour = colours[k % len(colours)]
+        tops, surfaces, time = [], [], None
+        for path in paths:
+            t = load_trajectory(path)
+            nut = obs.intruder_index(t)
+            period = obs.shake_period(t)
+            top = obs.intruder_height(t, nut) + t.radius[nut]
+            surface = obs.surface_height(t, exclude=nut)
+            if time is None:
+                time = t.time
+            tops.append(np.interp(time, t.time, obs.running_mean(top, t.time, period)))
+            surfaces.append(np.interp(time, t.time, obs.running_mean(surface, t.time, period)))
+        tops, surfaces = np.array(tops), np.array(surfaces)
+        ax.plot(time, tops.mean(axis=0), color=colour, linewidth=2,
+                label=f"{label}: intruder top ({len(paths)} seeds)")
+        if len(paths) > 1:
+            ax.fill_between(time, tops.min(axis=0), tops.max(axis=0), color=colour, alpha=0.2)
+        ax.plot(time, surfaces.mean(axis=0), color=colour, linewidth=1.2, linestyle="--",
+                label=f"{label}: bed surface")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("height above floor [m]")
+    ax.set_title(f"{config['name']}: intruder top and bed surface (highest "
+                 f"{obs.SURFACE_FRACTION:.0%} of the small centres + r), mean over a drive "
+                 f"period; shaded: range over the seeds", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    return [_save(fig, Path(out) / "intruder_rise.png")]

@@ -757,6 +757,8 @@ def check_cli_rejects_or_runs(tmp_path, text, monkeypatch, capsys):
     started = []
     monkeypatch.setattr(driver, "_advance",
                         lambda config, out, sim, identity, resume, quiet: started.append(out) or out)
+    # the stubbed run writes no trajectory to draw (output.plots may be drawn as true)
+    monkeypatch.setattr(cli.Pictures, "run", staticmethod(lambda out: []))
     path = tmp_path / "fuzz.yaml"
     path.write_text(text)
     out = tmp_path / f"out{len(list(tmp_path.iterdir()))}"

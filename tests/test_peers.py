@@ -123,6 +123,18 @@ def test_compare_is_a_command():
     args = build_parser().parse_args(["compare", "configs/brazil_nut_3d.yaml", "--peer",
                                       "yade"])
     assert args.peer == "yade" and args.func is cmp._compare_command
+    args = build_parser().parse_args(["compare", "configs/brazil_nut_3d.yaml", "--seeds", "3",
+                                      "--stiffness", "5e6", "--stiffness", "63e9:0.3"])
+    assert args.seeds == 3 and args.stiffness == ["5e6", "63e9:0.3"] and args.jobs == 1
+
+
+def test_a_bad_stiffness_is_refused_saying_what_is_valid():
+    from granular.peers.seeds import Stiffness
+    assert Stiffness.parse("63e9:0.3") == Stiffness(63e9, 0.3)
+    assert Stiffness.parse("5e6").label == "E = 5 MPa"
+    for text in ("glass", "0", "5e6:-1", "1:2:3"):
+        with pytest.raises(ConfigError, match=r"^--stiffness .*expected E in Pa, or E:SPAN"):
+            Stiffness.parse(text)
 
 
 # ---- the real programs -----------------------------------------------------------------------
@@ -209,3 +221,91 @@ def test_compare_report_holds_the_numbers_and_plots(settle_report):
     assert steps_row.split("|")[2].strip() == "400"
     for name in ("packing_fraction", "bed_height", "kinetic_energy"):
         assert (settle_report / f"{name}.png").stat().st_size > 1000
+
+
+# ---- realisations: compare --seeds -----------------------------------------------------------
+def small_nut_config():
+    """A reduced Brazil nut: 60 spheres (r = 1.8-2 mm) on a lattice over an intruder
+    (R = 4 mm) in a 2 x 2 cm box, settled for 0.15 s, then shaken at 15 Hz, A = 1 mm."""
+    return dict(dim=3, name="small_nut", materials=[dict(SOFT, friction=0.5)],
+                bodies=[dict(kind="single", position=[0.01, 0.01, 0.004], radius=0.004),
+                        dict(kind="lattice", count=60,
+                             size=dict(distribution="uniform", min=0.0018, max=0.002))],
+                container=dict(kind="box", lower=[0, 0, 0], upper=[0.02, 0.02, 0.06]),
+                drive=dict(kind="sinusoidal", amplitude=0.001, frequency=15.0),
+                settle=dict(duration=0.15),
+                run=dict(step_size=1 / 300, duration=0.4, cone="exact",
+                         solver=dict(name="auto")),
+                output=dict(frame_interval=1 / 300, vtk=False, plots=False))
+
+
+def test_jitter_moves_every_free_body_within_its_bound_and_makes_no_overlap():
+    from granular.peers.seeds import gaps, jittered
+    from granular.scene.from_config import build_scene
+    model, state = build_scene(load_config(small_nut_config())).build()
+    before = gaps(state.position, model.radius, model.walls)
+    moved = jittered(state.position, model.radius, model.walls, 0.02,
+                     np.random.default_rng(1))
+    step = np.linalg.norm(moved - state.position, axis=1)
+    assert np.all(step <= 0.02 * model.radius + 1e-15)
+    assert np.all(step <= 0.45 * np.maximum(before, 0) + 1e-15)
+    assert np.count_nonzero(step > 0) > 50          # all but those touching a wall or body
+    assert np.all(gaps(moved, model.radius, model.walls) >= np.minimum(before, 0) - 1e-15)
+
+
+@pytest.fixture(scope="module")
+def seeds_report(tmp_path_factory):
+    from granular.peers.seeds import Stiffness, compare_seeds
+    from postprocess.plots import plot_realisations
+    for name in PEERS:
+        need(name)
+    out = tmp_path_factory.mktemp("seeds")
+    return compare_seeds(small_nut_config(), list(PEERS), 2, out,
+                         stiffnesses=[Stiffness(5e6), Stiffness(63e9, 0.01)], timeout=300,
+                         log=lambda _: None, plot=plot_realisations)
+
+
+def test_every_code_of_a_seed_starts_from_the_same_bodies(seeds_report):
+    from granular.scene.from_file import read_bodies
+    starts = []
+    for seed in (0, 1):
+        where = seeds_report / f"seed-{seed}"
+        files = [read_bodies(where / "bodies" / f"bodies-{k}.csv", "csv", 3) for k in (0, 1)]
+        start = np.concatenate([f.position for f in files])
+        glass = ("-E5e+06", "-E6.3e+10") if seed == 0 else ("-E5e+06",)  # a timing run
+        for code in ["granular"] + [f"yade{tag}" for tag in glass]:
+            assert np.array_equal(load_trajectory(where / code).position[0], start), code
+        for code in [f"liggghts{tag}" for tag in glass]:    # its dump prints 6 digits
+            np.testing.assert_allclose(load_trajectory(where / code).position[0], start,
+                                       rtol=1e-5, err_msg=code)
+        starts.append(start)
+    assert not np.array_equal(starts[0], starts[1])
+
+
+def test_seeds_report_gives_spread_per_code_band_and_both_stiffnesses(seeds_report):
+    import json
+    text = (seeds_report / "report.md").read_text()
+    header = ("| quantity | granular | liggghts (E = 5 MPa) | yade (E = 5 MPa) | granular "
+              "inside the peers' band |")
+    assert header in text
+    phi_row = next(line for line in text.splitlines()
+                   if line.startswith("| packing fraction after settling |"))
+    assert phi_row.count("±") == 3 and phi_row.rstrip(" |").split("|")[-1].strip() in (
+        "yes", "no")
+    assert "- intruder rise time [s]: " in text and "- packing fraction after settling: " in text
+    assert (seeds_report / "intruder_rise.png").stat().st_size > 1000
+    runs = json.loads((seeds_report / "summary.json").read_text())
+    # glass runs are timing runs of seed 0 over 0.01 s: dt ~ 1 / sqrt(E)
+    for name in PEERS:
+        soft = next(r for r in runs if r["code"] == name and r["stiffness"] == 5e6)
+        glass = next(r for r in runs if r["code"] == name and r["stiffness"] == 63e9)
+        assert glass["simulated"] == pytest.approx(0.01)
+        assert soft["time_step"] / glass["time_step"] == pytest.approx(np.sqrt(63e9 / 5e6),
+                                                                       rel=1e-6)
+        assert f"| {name} (E = 63 GPa) | {glass['time_step']:.3g} | {glass['steps']} | 0.01 |" \
+            in text
+    # the physics of the settled bed: every code's packing of every seed in one band
+    phi = {(r["code"], r["seed"]): r["packing fraction after settling"] for r in runs
+           if "packing fraction after settling" in r}
+    assert len(phi) == 6 and all(0.45 < v < 0.62 for v in phi.values()), phi
+    assert max(phi.values()) - min(phi.values()) < 0.04, phi

@@ -113,6 +113,9 @@ def summarize(path: Path, config: dict) -> dict:
             out["intruder height, mean after settling [m]"] = float(height[after].mean())
             out["intruder rise time [s]"] = obs.rise_time(t, intruder=nut)
         out["bed height (90% of centres), mean after settling [m]"] = float(bed[after].mean())
+        surface = obs.surface_height(t, exclude=nut if has_intruder else None)
+        out[f"bed surface (highest {obs.SURFACE_FRACTION:.0%} of centres + r), mean after "
+            "settling [m]"] = float(surface[after].mean())
         out["packing fraction after settling"] = obs.packing_fraction(t, k_settled)
         out["packing fraction, end"] = obs.packing_fraction(t, -1)
     out["kinetic energy after settling [J]"] = float(kinetic[k_settled])
@@ -213,6 +216,15 @@ def _compare_command(args) -> None:
     from tqdm import tqdm
 
     peers = list(PEERS) if args.peer == "all" else [args.peer]
+    if args.seeds is not None or args.stiffness:
+        from .seeds import Stiffness, compare_seeds
+        out = compare_seeds(args.config, peers, args.seeds or 1, args.out, args.set,
+                            [Stiffness.parse(text) for text in args.stiffness], args.jitter,
+                            args.timeout, log=print, plot=args.pictures.realisations,
+                            jobs=args.jobs)
+        print((out / "report.md").read_text())
+        print(f"wrote {out}")
+        return
     out = compare(args.config, peers, args.out, args.set, args.timeout,
                   log=lambda text: tqdm.write(text, file=sys.stdout), progress=True,
                   plot=args.pictures.comparison)
@@ -232,4 +244,15 @@ def register(sub) -> None:
                         "--set materials.0.youngs_modulus=5.0e+6 (floats with a dot)")
     p.add_argument("--timeout", type=float, default=3600.0,
                    help="seconds each peer may run")
+    p.add_argument("--seeds", type=int, default=None, metavar="N",
+                   help="run every code on N jittered packings (seeds 0..N-1, the same "
+                        "bodies for every code of a seed); report mean and spread per code")
+    p.add_argument("--jitter", type=float, default=0.02, metavar="FRACTION",
+                   help="with --seeds: each body moves by up to FRACTION x its radius")
+    p.add_argument("--stiffness", action="append", default=[], metavar="E[:SPAN]",
+                   help="with --seeds: run the peers with every material's Young's modulus "
+                        "E [Pa] (repeatable, e.g. 5e6 and 63e9:0.3); :SPAN makes it a "
+                        "timing run over SPAN simulated seconds (seed 0 only)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="with --seeds: runs at a time, each in a process of its own")
     p.set_defaults(func=_compare_command)
