@@ -243,14 +243,16 @@ def test_jitter_moves_every_free_body_within_its_bound_and_makes_no_overlap():
     from granular.peers.seeds import gaps, jittered
     from granular.scene.from_config import build_scene
     model, state = build_scene(load_config(small_nut_config())).build()
-    before = gaps(state.position, model.radius, model.walls)
-    moved = jittered(state.position, model.radius, model.walls, 0.02,
-                     np.random.default_rng(1))
-    step = np.linalg.norm(moved - state.position, axis=1)
-    assert np.all(step <= 0.02 * model.radius + 1e-15)
-    assert np.all(step <= 0.45 * np.maximum(before, 0) + 1e-15)
-    assert np.count_nonzero(step > 0) > 50          # all but those touching a wall or body
-    assert np.all(gaps(moved, model.radius, model.walls) >= np.minimum(before, 0) - 1e-15)
+    before = gaps(state.position, model.radius, model.walls, np.inf)
+    for jitter in (0.02, 0.3):     # 0.3 r is more than the lattice's gaps: the cap decides
+        moved = jittered(state.position, model.radius, model.walls, jitter,
+                         np.random.default_rng(1))
+        step = np.linalg.norm(moved - state.position, axis=1)
+        assert np.all(step <= jitter * model.radius + 1e-15)
+        assert np.all(step <= 0.45 * np.maximum(before, 0) + 1e-15)
+        assert np.count_nonzero(step > 0) > 50      # all but those touching a wall or body
+        after = gaps(moved, model.radius, model.walls, np.inf)
+        assert np.all(after >= np.minimum(before, 0) - 1e-15)
 
 
 @pytest.fixture(scope="module")

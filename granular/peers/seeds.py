@@ -70,16 +70,18 @@ class SeedRun:
         return self.code if self.stiffness is None else f"{self.code} ({self.stiffness.label})"
 
 
-def gaps(position: np.ndarray, radius: np.ndarray, walls) -> np.ndarray:
-    """(N,) each body's smallest gap to another body or a wall (negative: an overlap)."""
+SHARE = 0.45       # the most of its gap a body may move: two neighbours close at most 90 %
+
+
+def gaps(position: np.ndarray, radius: np.ndarray, walls, within: float) -> np.ndarray:
+    """(N,) each body's smallest gap to another body or a wall (negative: an overlap), where
+    it is below `within`; `within` (or the gap to a wall) where it is not."""
     from scipy.spatial import cKDTree
 
-    gap = np.full(radius.size, np.inf)
+    gap = np.full(radius.size, float(within))
     for k in range(walls.count):
-        distance = (position - walls.point[k]) @ walls.normal[k] - radius
-        gap = np.minimum(gap, distance)
-    reach = 2.0 * radius.max() * (1.0 + 2.0 * DEFAULT_JITTER) + 1e-12
-    pairs = cKDTree(position).query_pairs(reach, output_type="ndarray")
+        gap = np.minimum(gap, (position - walls.point[k]) @ walls.normal[k] - radius)
+    pairs = cKDTree(position).query_pairs(2.0 * radius.max() + within, output_type="ndarray")
     if pairs.size:
         i, j = pairs[:, 0], pairs[:, 1]
         d = np.linalg.norm(position[i] - position[j], axis=1) - radius[i] - radius[j]
@@ -89,12 +91,15 @@ def gaps(position: np.ndarray, radius: np.ndarray, walls) -> np.ndarray:
 
 
 def jittered(position, radius, walls, jitter: float, rng) -> np.ndarray:
-    """Centres moved in a random direction by up to `jitter` x radius, each capped at 0.45 of
-    its gap so that no two bodies (or a body and a wall) come to overlap."""
+    """Centres moved in a random direction by up to `jitter` x radius (uniform in that ball),
+    each capped at SHARE of its gap so that no two bodies (or a body and a wall) come to
+    overlap."""
     n, dim = position.shape
     direction = rng.standard_normal((n, dim))
     direction /= np.linalg.norm(direction, axis=1, keepdims=True)
-    limit = np.minimum(jitter * radius, 0.45 * np.maximum(gaps(position, radius, walls), 0.0))
+    reach = jitter * radius.max() / SHARE     # a gap beyond it does not limit any body
+    gap = gaps(position, radius, walls, reach)
+    limit = np.minimum(jitter * radius, SHARE * np.maximum(gap, 0.0))
     return position + direction * (limit * rng.random(n) ** (1.0 / dim))[:, None]
 
 
@@ -115,9 +120,8 @@ def seeded_config(config: dict, seed: int, jitter: float, out: Path) -> dict:
         groups.append(dict(kind="file", file=dict(path=str(path)),
                            material=group["material"]))
         first = last
-    data = {key: value for key, value in config.items()}
-    data["bodies"] = groups
-    return load_config(data)
+    config["bodies"] = groups
+    return load_config(config)
 
 
 def with_stiffness(config: dict, stiffness: Stiffness) -> dict:
