@@ -255,16 +255,30 @@ def test_jitter_moves_every_free_body_within_its_bound_and_makes_no_overlap():
         assert np.all(after >= np.minimum(before, 0) - 1e-15)
 
 
-@pytest.fixture(scope="module")
-def seeds_report(tmp_path_factory):
+def small_nut_seeds(out):
     from granular.peers.seeds import Stiffness, compare_seeds
     from postprocess.plots import plot_realisations
-    for name in PEERS:
-        need(name)
-    out = tmp_path_factory.mktemp("seeds")
     return compare_seeds(small_nut_config(), list(PEERS), 2, out,
                          stiffnesses=[Stiffness(5e6), Stiffness(63e9, 0.01)], timeout=300,
                          log=lambda _: None, plot=plot_realisations)
+
+
+@pytest.fixture(scope="module")
+def seeds_report(tmp_path_factory):
+    for name in PEERS:
+        need(name)
+    return small_nut_seeds(tmp_path_factory.mktemp("seeds"))
+
+
+def test_a_rerun_keeps_the_finished_runs(seeds_report, monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("a finished run was run again")
+
+    summary = (seeds_report / "summary.json").read_text()
+    monkeypatch.setattr(cmp, "run_granular", refuse)
+    monkeypatch.setattr(cmp, "run_peer", refuse)
+    assert small_nut_seeds(seeds_report) == seeds_report
+    assert (seeds_report / "summary.json").read_text() == summary
 
 
 def test_every_code_of_a_seed_starts_from_the_same_bodies(seeds_report):

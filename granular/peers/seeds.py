@@ -11,6 +11,7 @@ compared)."""
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import math
 import time
@@ -173,11 +174,30 @@ class Task:
     compared: bool          # False: a timing run, its observables not compared
 
 
+RECORD_NAME = "run.json"
+
+
+def _identity(task: Task) -> str:
+    return hashlib.sha256(json.dumps([task.code, task.config], sort_keys=True,
+                                     default=str).encode()).hexdigest()[:16]
+
+
 def _run_task(task: Task) -> SeedRun:
-    if task.code == "granular":
-        run = cmp.run_granular(task.config, task.where)
+    """One run, or the finished run of the same code and config its directory holds (its
+    RECORD_NAME says which and how long it took), so a rerun keeps what is done."""
+    record, identity = task.where / RECORD_NAME, _identity(task)
+    saved = json.loads(record.read_text()) if record.exists() else {}
+    if saved.get("identity") == identity and (task.where / "trajectory.h5").exists():
+        run = cmp.CodeRun(task.code, task.where / "trajectory.h5", saved["wall_time"],
+                          saved["time_step"], saved["steps"])
     else:
-        run = cmp.run_peer(task.code, peer_scene(task.config), task.where, task.timeout)
+        record.unlink(missing_ok=True)
+        if task.code == "granular":
+            run = cmp.run_granular(task.config, task.where)
+        else:
+            run = cmp.run_peer(task.code, peer_scene(task.config), task.where, task.timeout)
+        record.write_text(json.dumps(dict(identity=identity, wall_time=run.wall_time,
+                                          time_step=run.time_step, steps=run.steps)))
     if task.compared:
         run.observables = cmp.summarize(run.trajectory, task.config)
     return SeedRun(task.code, task.stiffness, task.seed, run, task.config["run"]["duration"])
