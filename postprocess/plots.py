@@ -274,8 +274,8 @@ def plot_realisations(groups: dict, out: Path, config: dict) -> list[Path]:
     ax.set_xlabel("time [s]")
     ax.set_ylabel("height above floor [m]")
     ax.set_title(f"{config['name']}: intruder top and bed surface (highest "
-                 f"{obs.SURFACE_FRACTION:.0%} of the small centres + r), mean over a drive "
-                 f"period; shaded: range over the seeds", fontsize=9)
+                 f"{obs.SURFACE_FRACTION:.0%} of the small centres + r),\nmean over a drive "
+                 f"period and over the seeds; shaded: the seeds' range", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     return [_save(fig, Path(out) / "intruder_rise.png")]

@@ -323,8 +323,9 @@ def write_seeds_report(out: Path, config: dict, seeds: int, jitter: float,
              f"*.csv).", "",
              "Materials: " + "; ".join(
                  f"{x['name']}: e = {x['restitution']:g}, mu = {x['friction']:g}, rho = "
-                 f"{x['density']:g} kg/m^3, E = {x['youngs_modulus']:.3g} Pa (peers), nu = "
-                 f"{x['poisson_ratio']:g}" for x in m) + ". granular: h = "
+                 f"{x['density']:g} kg/m^3, nu = {x['poisson_ratio']:g}, E = "
+                 f"{x['youngs_modulus']:.3g} Pa (the peers' where their label names none)"
+                 for x in m) + ". granular: h = "
              f"{config['run']['step_size']:g} s, solver {config['run']['solver']['name']}, "
              f"restitution effect {'on' if config['effects']['restitution'] else 'off'}.", "",
              "Rise time: the first time the intruder's top reaches the bed's surface layer "
