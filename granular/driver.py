@@ -6,7 +6,6 @@ Outputs are flushed at every frame; a checkpoint is written every `output.checkp
 frames, at the end, on Ctrl-C and when a step fails, so nothing a run wrote is lost."""
 from __future__ import annotations
 
-import contextlib
 import fcntl
 import hashlib
 import json
@@ -47,6 +46,19 @@ def make_simulation(config: dict, model, state) -> Simulation:
     solver = solver_by_name(solver_config["name"], solver_config["tolerance"],
                             solver_config["max_iterations"], dim=model.dim, cone=run["cone"])
     return Simulation(model, state, solver=solver, settings=step_settings(run))
+
+
+def scene_from_checkpoint(config: dict, checkpoint) -> tuple:
+    """(model, state) of the config's scene as the checkpoint left it: the bodies' static
+    data from the checkpoint too, since a generated scene is only reproducible up to its
+    seed and a resumed run must continue exactly."""
+    model, state = build_scene(config).build()
+    for name in ("radius", "mass", "inertia", "material"):
+        getattr(model, name)[:] = checkpoint[name]
+    state.time = float(checkpoint["time"])
+    for name in ("position", "orientation", "velocity", "angular_velocity"):
+        getattr(state, name)[:] = checkpoint[name]
+    return model, state
 
 
 def step_settings(run: dict) -> StepSettings:
@@ -281,12 +293,7 @@ def resume(run_directory: Path, quiet: bool = False, overrides=(), comm=None) ->
             return out
         if overrides:
             _write_config(out, config)
-        model, state = build_scene(config).build()
-        for name in ("radius", "mass", "inertia", "material"):
-            getattr(model, name)[:] = checkpoint[name]
-        state.time = float(checkpoint["time"])
-        for name in ("position", "orientation", "velocity", "angular_velocity"):
-            getattr(state, name)[:] = checkpoint[name]
+        model, state = scene_from_checkpoint(config, checkpoint)
         sim = make_simulation(config, model, state)
         sim.restore_warm_start(checkpoint["warm_keys"], checkpoint["warm_row_start"],
                                checkpoint["warm_impulse"], int(checkpoint["step_count"]))

@@ -1,7 +1,6 @@
 """Issue 12: impacts against rigid-body theory -- restitution that keeps every step feasible
 (a dense bed), at every arrival phase with friction, and Coulomb's law (friction_model
 coulomb) against the relaxed cone (ccp) in oblique impacts."""
-import warnings
 
 import numpy as np
 import pytest

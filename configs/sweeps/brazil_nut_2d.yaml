@@ -1,6 +1,6 @@
 # How the 2D Brazil nut's rise time depends on shaking strength and friction: 2 x 2 runs of
 # 100 s (50 shakes at 0.5 Hz), long enough for the intruder to surface at every point
-# (rise times: A = 3 m: 57 s at mu 0.5, 35 s at mu 0.7; A = 4 m: 27 s and 14 s).
+# (rise times: A = 3 m: 49 s at mu 0.5, 37 s at mu 0.7; A = 4 m: 21 s and 17 s).
 # granular sweep configs/sweeps/brazil_nut_2d.yaml                (serial)
 # mpiexec -n 2 granular sweep configs/sweeps/brazil_nut_2d.yaml   (two ranks)
 base: ../brazil_nut_2d.yaml

@@ -126,10 +126,9 @@ def run_distributed(comm, config: dict, out: Path, quiet: bool) -> Path | None:
 
 def resume_distributed(comm, out: Path, quiet: bool, overrides) -> Path | None:
     """`granular resume DIR` over the ranks, from the one-rank checkpoint of any rank count."""
-    from ..driver import _lock, _total_steps, _write_config, run_id
+    from ..driver import _lock, _total_steps, _write_config, run_id, scene_from_checkpoint
     from ..config import load_config
     from ..io.checkpoint import read_checkpoint
-    from ..scene.from_config import build_scene
 
     started = time.perf_counter()
     lock = _collective(comm, lambda: _lock(out))
@@ -143,12 +142,7 @@ def resume_distributed(comm, out: Path, quiet: bool, overrides) -> Path | None:
                               f"`granular resume {out} --set run.duration=SECONDS`")
         if overrides:
             _collective(comm, lambda: _write_config(out, config))
-        model, state = build_scene(config).build()
-        for name in ("radius", "mass", "inertia", "material"):
-            getattr(model, name)[:] = checkpoint[name]
-        state.time = float(checkpoint["time"])
-        for name in ("position", "orientation", "velocity", "angular_velocity"):
-            getattr(state, name)[:] = checkpoint[name]
+        model, state = scene_from_checkpoint(config, checkpoint)
         sim = make_distributed(comm, config, model, state)
         sim.restore_warm_start(checkpoint["warm_keys"], checkpoint["warm_row_start"],
                                checkpoint["warm_impulse"], steps_done)
@@ -190,7 +184,7 @@ def _advance(comm, config, out: Path, sim, model, identity: str, resume, quiet: 
     trajectory = log = vtk = None
 
     def open_writers():
-        nonlocal trajectory, log, vtk
+        nonlocal trajectory, log
         trajectory = TrajectoryWriter(out / "trajectory.h5", model, h, sim.epsilon, identity,
                                       frame_count=None if resume is None else frames_done,
                                       step_count=None if resume is None else steps_done)

@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 
 from ..config import ConfigError, load_config
-from ..io.hdf5 import read_trajectory
 from ..scene.from_config import build_scene
 from ..scene.from_file import write_csv
 from . import compare as cmp
