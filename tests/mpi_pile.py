@@ -3,7 +3,6 @@ and 3D over the ranks; rank 0 saves what the test compares with the one-rank run
 import sys
 
 import numpy as np
-from mpi4py import MPI
 
 from granular.integrate.settings import StepSettings
 from granular.parallel.stepper import DistributedSimulation
@@ -17,6 +16,7 @@ def main(out: str, mode: str) -> None:
     """mode 'square': a 2 x 2 grid (bodies cross a corner's diagonal neighbour's halo);
     'auto': the grid choose_grid picks (a row of boxes along the pile); 'rebalance': that
     grid with a load check every 3 steps that moves the cuts past 5 % imbalance (the drift crowds the last box)."""
+    from mpi4py import MPI     # here, so that the test module can import the constants without it
     square = mode == "square"
     comm = MPI.COMM_WORLD
     saved = {}
