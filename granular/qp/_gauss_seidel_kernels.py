@@ -152,18 +152,24 @@ def _scatter(block, cols, b0, c0, wd, r0, rows, delta, x):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def _block_times3(block, cols, b0, c0, wd, x, lower, r0):
+    """(B_c x[cols] - lower_c) of a 3-row block as three numbers, so they stay in registers."""
+    y0, y1, y2 = -lower[r0], -lower[r0 + 1], -lower[r0 + 2]
+    for m in range(wd):
+        p = b0 + 3 * m
+        xm = x[cols[c0 + m]]
+        y0 += block[p] * xm
+        y1 += block[p + 1] * xm
+        y2 += block[p + 2] * xm
+    return y0, y1, y2
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _block_times(block, cols, b0, c0, wd, rows, x, lower, r0, y):
     """y = B_c x[cols] - lower_c, one pass over the block's columns with a running sum per
     row (independent chains: the rows' sums overlap in the pipeline)."""
     if rows == 3:
-        y0, y1, y2 = -lower[r0], -lower[r0 + 1], -lower[r0 + 2]
-        for m in range(wd):
-            p = b0 + 3 * m
-            xm = x[cols[c0 + m]]
-            y0 += block[p] * xm
-            y1 += block[p + 1] * xm
-            y2 += block[p + 2] * xm
-        y[0], y[1], y[2] = y0, y1, y2
+        y[0], y[1], y[2] = _block_times3(block, cols, b0, c0, wd, x, lower, r0)
     elif rows == 2:
         y0, y1 = -lower[r0], -lower[r0 + 1]
         for m in range(wd):
@@ -209,15 +215,7 @@ def _cone3_update(c, block, cols, local, block_start, col_start, r0, lower, gamm
     b0 = block_start[c]
     c0 = col_start[c]
     wd = col_start[c + 1] - c0
-    y0 = -lower[r0]
-    y1 = -lower[r0 + 1]
-    y2 = -lower[r0 + 2]
-    for m in range(wd):
-        p = b0 + 3 * m
-        xm = x[cols[c0 + m]]
-        y0 += block[p] * xm
-        y1 += block[p + 1] * xm
-        y2 += block[p + 2] * xm
+    y0, y1, y2 = _block_times3(block, cols, b0, c0, wd, x, lower, r0)
     sa, isa, sb, isb = local[c, 2], local[c, 3], local[c, 4], local[c, 5]
     g0 = gamma[r0]
     g1 = gamma[r0 + 1]
