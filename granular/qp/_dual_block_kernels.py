@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit
 
 from ._dual_kernels import _copy
+from ._gauss_seidel_kernels import _block_times3
 
 MIXED = 0      # `rows` when contacts differ in their number of rows (1, 2 or 3)
 
@@ -66,15 +67,9 @@ def times_minus(rows, block, cols, block_start, col_start, row_start, x, lower, 
     n_contacts = row_start.shape[0] - 1
     if rows == 3:
         for c in range(n_contacts):
-            y0 = -lower[3 * c]
-            y1 = -lower[3 * c + 1]
-            y2 = -lower[3 * c + 2]
-            for m in range(col_start[c], col_start[c + 1]):
-                p = 3 * m
-                xm = x[cols[m]]
-                y0 += block[p] * xm
-                y1 += block[p + 1] * xm
-                y2 += block[p + 2] * xm
+            c0 = col_start[c]
+            y0, y1, y2 = _block_times3(block, cols, 3 * c0, c0, col_start[c + 1] - c0, x,
+                                       lower, 3 * c)
             g[3 * c] = y0
             g[3 * c + 1] = y1
             g[3 * c + 2] = y2
