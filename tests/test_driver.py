@@ -8,6 +8,7 @@ import pytest
 import yaml
 
 from granular import driver
+from granular.qp import auto
 from scenes import interrupt_at, shaken_box_config
 
 
@@ -81,9 +82,10 @@ def test_ctrl_c_between_checkpoints_resumes_to_solver_accuracy(tmp_path, monkeyp
     whole, _ = trajectories(reference)
     split, _ = trajectories(tmp_path / "split")
     np.testing.assert_array_equal(split["time"], whole["time"])
-    # auto: the dual solver (2D), tolerance 1e-6 of v_ref, whose Lipschitz estimate the
-    # resumed run starts afresh: 2e-6 m apart after 27 steps
-    np.testing.assert_allclose(split["position"], whole["position"], atol=1e-5)
+    # auto: the dual solver (2D) at relative tolerance auto.TOLERANCE, whose Lipschitz
+    # estimate the resumed run starts afresh: the runs drift apart in proportion to it
+    # (2e-6 m after 27 steps at 1e-6, 1.3e-5 m at 1e-5)
+    np.testing.assert_allclose(split["position"], whole["position"], atol=10 * auto.TOLERANCE)
 
 
 def test_refuses_to_overwrite_a_run(tmp_path):

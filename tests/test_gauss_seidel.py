@@ -302,8 +302,9 @@ def test_auto_picks_a_real_solver_and_config_defaults_keep_the_solvers_own():
     exact_3d = solver_by_name("auto", dim=3, cone="exact")
     assert exact_3d.name == "dual" and exact_3d.settings.tolerance == 1e-3
     assert solver_by_name("auto", dim=3, cone="exact", tolerance=1e-5).settings.tolerance == 1e-5
-    assert solver_by_name("auto", dim=3, cone="polyhedral").name == "dual"
-    assert solver_by_name("auto", dim=2, cone="exact").name == "dual"
+    for dim, cone in ((3, "polyhedral"), (2, "exact"), (2, "polyhedral")):
+        chosen = solver_by_name("auto", dim=dim, cone=cone)
+        assert chosen.name == "dual" and chosen.settings.tolerance == 1e-5
     with pytest.raises(ValueError, match="give dim"):
         solver_by_name("auto")
     config = load_config({"dim": 3, "bodies": [{"kind": "single", "position": [0, 0, 0.1],
