@@ -22,7 +22,9 @@ _LAUNCHER_RANK = ("OMPI_COMM_WORLD_RANK", "PMI_RANK", "PMIX_RANK", "SLURM_PROCID
 
 
 def world():
-    """MPI.COMM_WORLD when this process is one of several MPI ranks, else None."""
+    """MPI.COMM_WORLD when this process is one of several MPI ranks, else None. mpi4py is
+    imported only then: a one-process run (or sweep) never needs it, even where mpi4py is
+    installed without an MPI library it can load."""
     launched = next((int(os.environ[k]) for k in _LAUNCHER_SIZE
                      if os.environ.get(k, "").isdigit()), 1)
     if launched <= 1:
@@ -33,6 +35,10 @@ def world():
         raise ConfigError(f"started as {launched} MPI processes, but mpi4py is not "
                           f"installed: pip install \"granular[mpi]\" (or run without "
                           f"mpiexec)") from None
+    except RuntimeError as error:      # mpi4py installed, its MPI library missing
+        raise ConfigError(f"started as {launched} MPI processes, but mpi4py cannot load an "
+                          f"MPI library ({str(error).splitlines()[0]}): install MPI "
+                          f"(e.g. apt-get install openmpi-bin libopenmpi-dev)") from None
     comm = MPI.COMM_WORLD
     return comm if comm.Get_size() > 1 else None
 

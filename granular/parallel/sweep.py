@@ -15,7 +15,6 @@ from __future__ import annotations
 import csv
 import itertools
 import math
-import os
 import sys
 from pathlib import Path
 
@@ -23,6 +22,7 @@ import numpy as np
 import yaml
 
 from ..config import ConfigError, load_config
+from .run import world
 from ..config.loader import read_yaml
 
 SWEEP_KEYS = {"base", "parameters", "set", "observables", "out"}
@@ -89,25 +89,6 @@ def load_sweep(path: Path) -> dict:
 def _overrides(fixed, point) -> list[str]:
     return list(fixed) + [f"{key}={yaml.safe_dump(value, default_flow_style=True).strip()}"
                           .replace("\n...", "") for key, value in point.items()]
-
-
-# the world size an MPI launcher (Open MPI, MPICH/Hydra, Slurm) gives each process it starts
-_LAUNCHER_SIZE = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_SIZE", "SLURM_NTASKS")
-
-
-def _communicator():
-    try:
-        from mpi4py import MPI
-    except ImportError:
-        launched = max((int(os.environ[name]) for name in _LAUNCHER_SIZE
-                        if os.environ.get(name, "").isdigit()), default=1)
-        if launched > 1:    # each copy would run the whole grid into the same directories
-            raise ConfigError(f"started as {launched} MPI processes, but mpi4py is not "
-                              f"installed: pip install \"granular[mpi]\" (or run the sweep "
-                              f"without mpiexec)")
-        return None
-    comm = MPI.COMM_WORLD
-    return comm if comm.Get_size() > 1 else None
 
 
 def _differences(requested, stored, prefix="") -> list[tuple[str, object, object]]:
@@ -179,7 +160,7 @@ def run_sweep(path: Path, out: Path | None = None, quiet: bool = True) -> Path |
 
     sweep = load_sweep(path)
     out = Path(out or sweep["out"] or Path("runs") / f"sweep-{Path(path).stem}")
-    comm = _communicator()
+    comm = world()
     rank, size = (comm.Get_rank(), comm.Get_size()) if comm else (0, 1)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
