@@ -83,6 +83,7 @@ def step_settings(run: dict) -> StepSettings:
         step_size=run["step_size"], epsilon=run["epsilon"], cone=run["cone"],
         cone_facets=run["cone_facets"], max_recovery_speed=run["max_recovery_speed"],
         adaptive_epsilon=run["adaptive_epsilon"], friction_model=run["friction_model"],
+        recheck_contacts=run["recheck_contacts"],
         domain=None if domain["lower"] is None else (domain["lower"], domain["upper"]),
         on_unsolved=run["on_unsolved"],
         fallback_solver=None if run["solver"]["fallback"] == "none" else "auto")

@@ -411,7 +411,9 @@ def test_bad_generator_pack_separates_without_explosion():
     assert capped < 10 * cap
     final = min(s.min_gap for s in sim.history[-50:])
     model, state = bad_generator_pack(r=r)
-    free = Simulation(model, state, h)
+    # the plain scheme's first step (the recheck would solve it again with the contacts
+    # its 98 m/s reach, an explosion's worth of them, which OSQP does not finish)
+    free = Simulation(model, state, h, recheck_contacts=False)
     free.step()
     uncapped = float(np.linalg.norm(state.velocity, axis=1).max())
     report("bad generator pack (80 disks)", deepest_initial_overlap_m=initial,

@@ -326,3 +326,80 @@ def test_the_config_chooses_the_friction_model():
         load_config(raw)
     with pytest.raises(ValueError, match="friction_model"):
         Simulation(model, state, 1e-3, friction_model="newton")
+
+
+# ---- 4. a bounce closes a contact the step's activation did not see -------------------------
+def bounce_under_a_resting_disk(recheck, dim=2):
+    """A disk (radius r) arriving at the floor at 1 m/s with e = 1, and a second one at rest
+    5 mm above it (eps = r/4 = 2.5 mm, h = 10 ms): at the step's start the pair separates, so
+    the activation (Phi - h max(0, closing) <= eps) leaves it out; the bounce sends the first
+    disk up at 1 m/s, which closes the 5 mm within the step by 5 mm more."""
+    r, h, gap = 0.01, 1e-2, 5e-3
+    scene = Scene(dim=dim, gravity=np.zeros(dim))
+    scene.add_material("default", friction=0.0, restitution=1.0)
+    up = np.zeros(dim)
+    up[-1] = 1.0
+    scene.add_plane(np.zeros(dim), up)
+    low = up * (r + 0.5e-3)      # touches within the step (1 m/s x 10 ms)
+    scene.add_bodies(np.array([low, low + up * (2 * r + gap)]), r,
+                     velocities=[-up, np.zeros(dim)])
+    model, state = scene.build()
+    sim = Simulation(model, state, h, solver=DualSolver(tolerance=1e-8), cone="exact",
+                     recheck_contacts=recheck)
+    sim.step()
+    distance = np.linalg.norm(state.position[1] - state.position[0]) - 2 * r
+    return distance, state, sim
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_bounce_into_a_pair_the_activation_left_out_is_solved_again(dim):
+    unchecked, _, plain = bounce_under_a_resting_disk(False, dim)
+    assert unchecked < -4e-3                      # the miss: 5 mm into the resting disk
+    assert plain.rechecked_steps == 0
+    distance, state, sim = bounce_under_a_resting_disk(True, dim)
+    assert sim.rechecked_steps == 1 and sim.contacts.count == 2
+    assert distance > -1e-6
+    # the bounce (1 m/s up) closes the 5 mm gap within the step: the new contact's row
+    # (-Phi/h = -0.5 m/s) lets the lower disk gain 0.5 m/s on the upper one and the rest is
+    # shared (the correction stage: a projection in the kinetic metric), so the floor's impulse
+    # of 2 m/s per unit mass leaves them at 0.75 and 0.25 m/s, the gap closed, energy lost
+    up = state.velocity[:, -1]
+    np.testing.assert_allclose(up, [0.75, 0.25], atol=1e-6)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_push_through_a_resting_chain_is_solved_again_until_nothing_is_missed(dim):
+    """A disk arriving at 2 m/s (plastic, e = 0) at a resting one 0.5 mm away, two more at
+    rest 3 mm apart beyond it (eps = r/4 = 2.5 mm): the neighbor search proposes no pair of
+    the resting disks (their reach is eps), the impact sends the first pair on at 1 m/s, and
+    the second disk would end the 10 ms step 7 mm inside the third. The first recheck's new search finds that
+    pair (the velocities change unalike: 2 h |dv_a - dv_b| > eps); its solve moves the third
+    disk into the fourth, which only a second recheck sees. Each pair may close its gap within
+    the step and no more (the rows -Phi/h): the four end the step with no overlap, momentum
+    kept, no energy gained."""
+    r, h = 0.01, 1e-2
+    ends = {}
+    for recheck in (False, True):
+        scene = Scene(dim=dim, gravity=np.zeros(dim))
+        scene.add_material("default", friction=0.3)
+        up = np.zeros(dim)
+        up[-1] = 1.0
+        heights = np.cumsum([0.0, 2 * r + 0.5e-3, 2 * r + 3e-3, 2 * r + 3e-3])
+        # listed top down: each pair a recheck adds sorts before the ones the solve had (the
+        # set's arrays must hold while the next recheck's set is found)
+        scene.add_bodies(heights[::-1, None] * up, r,
+                         velocities=[0 * up, 0 * up, 0 * up, 2 * up])
+        model, state = scene.build()
+        sim = Simulation(model, state, h, solver=DualSolver(tolerance=1e-10), cone="exact",
+                         recheck_contacts=recheck)
+        start = sim.kinetic_energy()
+        sim.step()
+        gaps = np.linalg.norm(np.diff(state.position, axis=0), axis=1)[::-1] - 2 * r
+        ends[recheck] = gaps, state.velocity[:, -1].copy(), sim, start
+    gaps, _, sim, _ = ends[False]
+    assert gaps[1] < -4e-3 and sim.rechecks == 0
+    gaps, up, sim, start = ends[True]
+    assert sim.rechecked_steps == 1 and sim.rechecks == 2 and sim.contacts.count == 3
+    assert gaps.min() > -1e-7
+    assert up.sum() == pytest.approx(2.0, rel=1e-6)
+    assert sim.kinetic_energy() <= start

@@ -44,7 +44,7 @@ def one_rank():
     reference = {}
     for dim in (2, 3):
         model, state = drifting_pile(dim)
-        sim = Simulation(model, state, step_size=STEP_SIZE,
+        sim = Simulation(model, state, step_size=STEP_SIZE, recheck_contacts=False,
                          solver=DualSolver(tolerance=TOLERANCE, max_iterations=20000))
         sim.run(STEPS)
         reference[dim] = dict(position=state.position, velocity=state.velocity,
@@ -88,6 +88,7 @@ def test_unsolved_distributed_steps_fall_back(tmp_path):
 
     model, state = drifting_pile(2)
     sim = Simulation(model, state, step_size=STEP_SIZE, fallback_solver=ClarabelSolver(),
+                     recheck_contacts=False,
                      solver=DualSolver(tolerance=TOLERANCE, max_iterations=FALLBACK_ITERATIONS,
                                        retry_factor=1))
     with pytest.warns(RuntimeWarning, match="fallback clarabel"):
@@ -138,7 +139,7 @@ BRAZIL_NUT = HERE.parent / "configs" / "brazil_nut_2d.yaml"
 # far below a disk's size (docs/parallel.md: 8e-8 m after 10 steps at 1e-10)
 TIGHT = ["--set", "run.solver.name=dual", "--set", "run.solver.tolerance=1e-10",
          "--set", "run.solver.max_iterations=20000", "--set", "output.frame_interval=0.1",
-         "--set", "output.plots=false"]
+         "--set", "output.plots=false", "--set", "run.recheck_contacts=false"]
 
 
 def one_rank_run(tmp_path, duration: float):

@@ -93,3 +93,26 @@ def cell_list_pairs_with_margin(cell_list, position, eps, margin):
     start, partners = cell_list.update(position, eps, margin)
     first = np.repeat(np.arange(position.shape[0]), np.diff(start))
     return np.stack([first, partners], axis=1)
+
+
+def test_a_recheck_set_keeps_the_pairs_and_planes_of_the_last_and_the_drums_of_the_new():
+    """merge_kept: the recheck's set only grows (a contact a solve had stays in), in key
+    order; a drum contact (wall index past the planes, with rows of its own find) is taken
+    from the new set only."""
+    from granular.contact import ContactSet, merge_kept
+
+    def contact_set(rows, planes_rows=2):
+        body_a, body_b, wall, key = (np.array(c, np.int64) for c in zip(*rows))
+        n = len(rows)
+        return ContactSet(body_a, body_b, wall, key, -0.001 * key, np.tile([0.0, 1.0], (n, 1)),
+                          np.full(n, 0.5), np.zeros(planes_rows + 1), None)
+
+    kept = contact_set([(0, 1, -1, 1), (0, -1, 0, 5), (2, 3, -1, 9), (1, -1, 2, 40)])
+    found = contact_set([(0, 1, -1, 1), (1, 2, -1, 7), (3, -1, 2, 41)])
+    merged = merge_kept(kept, found, planes=2)
+    assert merged.key.tolist() == [1, 5, 7, 9, 41]     # kept's drum contact 40 is not kept
+    np.testing.assert_array_equal(merged.gap, -0.001 * merged.key)
+    assert merged.body_b.tolist() == [1, -1, 2, 3, -1]
+    assert merged.wall.tolist() == [-1, 0, -1, -1, 2]
+    assert merged.wall_material is found.wall_material
+    assert merge_kept(found, found, planes=2) is found

@@ -207,6 +207,11 @@ RUN = Section("run", "Time stepping.", [
     Field("seed", "int", "seed of the random generators", 0, minimum=0),
     Field("adaptive_epsilon", "bool", "grow each body's reach by the distance it can travel "
           "this step, h (|v| + h |g|), so no body tunnels (false: epsilon as given)", True),
+    Field("recheck_contacts", "bool", "after the solve, look for the contacts the solved "
+          "velocity closes too, and solve the step again with them if one would end it "
+          "overlapping (adaptive_epsilon only): a bounce, or a push through a chain, changes "
+          "closing speeds within the step (false: the activation by the starting velocity "
+          "alone)", True),
     Field("max_recovery_speed", "float|null", "cap on the separation speed of penetrating "
           "contacts (the -Phi/h term of eq. 16); null: uncapped, as in the paper", None,
           "m/s", minimum=0, exclusive_minimum=True),

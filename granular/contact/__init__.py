@@ -1,4 +1,4 @@
 """Contact geometry: gaps, normals, tangent bases and persistent contact ids."""
-from .contacts import ContactSet, ContactFinder, cylinder_keys, match_previous
+from .contacts import ContactSet, ContactFinder, cylinder_keys, match_previous, merge_kept
 
-__all__ = ["ContactSet", "ContactFinder", "cylinder_keys", "match_previous"]
+__all__ = ["ContactSet", "ContactFinder", "cylinder_keys", "match_previous", "merge_kept"]

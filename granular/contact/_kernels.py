@@ -9,9 +9,10 @@ from numba import njit
 
 
 @njit(cache=True)
-def build_contacts(position, velocity, radius, material, friction, eps, pair_start, pair_j,
-                   wall_point, wall_normal, wall_material, wall_velocity, wall_margin,
-                   approach_h, gravity_reach, body_a, body_b, wall, key, gap, normal, mu):
+def build_contacts(position, velocity, velocity_after, radius, material, friction, eps,
+                   pair_start, pair_j, wall_point, wall_normal, wall_material, wall_velocity,
+                   wall_margin, approach_h, gravity_reach, body_a, body_b, wall, key, gap,
+                   normal, mu):
     """Fill contact arrays in key order; body_b = -1 for wall contacts, wall = -1 for pairs.
 
     key = a * (N + W) + b, with b = N + w for wall w, so keys sort by (a, b) and identify a
@@ -22,6 +23,9 @@ def build_contacts(position, velocity, radius, material, friction, eps, pair_sta
     (adaptive eps) a contact is active when Phi - h max(0, closing speed) <= eps (plus
     gravity_reach = h^2 |g| for walls): the distance it can close within the step, measured
     on the relative normal velocity, so bodies moving together (a shaken bed) keep eps.
+    The closing speed is the larger of the two that `velocity` and `velocity_after` give (the
+    same array: the step's starting velocity; the step's solved one: a contact that either
+    closes, integrate/stepper.py's recheck).
     """
     n, dim = position.shape
     n_walls = wall_point.shape[0]
@@ -49,8 +53,11 @@ def build_contacts(position, velocity, radius, material, friction, eps, pair_sta
                 direction[dim - 1] = 1.0
             phi = dist - radius[a] - radius[b]
             closing = 0.0
+            closing_after = 0.0
             for d in range(dim):
                 closing -= (velocity[a, d] - velocity[b, d]) * direction[d]
+                closing_after -= (velocity_after[a, d] - velocity_after[b, d]) * direction[d]
+            closing = max(closing, closing_after)
             if phi - approach_h * max(closing, 0.0) > eps:
                 continue
             if count < capacity:
@@ -66,9 +73,12 @@ def build_contacts(position, velocity, radius, material, friction, eps, pair_sta
         for w in range(n_walls):
             phi = -radius[a]
             closing = 0.0
+            closing_after = 0.0
             for d in range(dim):
                 phi += (position[a, d] - wall_point[w, d]) * wall_normal[w, d]
                 closing -= (velocity[a, d] - wall_velocity[w, d]) * wall_normal[w, d]
+                closing_after -= (velocity_after[a, d] - wall_velocity[w, d]) * wall_normal[w, d]
+            closing = max(closing, closing_after)
             if approach_h > 0.0:
                 reach = eps + approach_h * max(closing, 0.0) + gravity_reach
             else:

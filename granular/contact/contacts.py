@@ -57,17 +57,21 @@ class ContactFinder:
 
     def find(self, model, position, eps, pair_start, pair_j, wall_point, wall_margin,
              velocity=None, wall_velocity=None, approach_h: float = 0.0,
-             gravity_reach: float = 0.0) -> ContactSet:
+             gravity_reach: float = 0.0, velocity_after=None) -> ContactSet:
         """Candidates -> active contacts. approach_h = h activates by closing speed (adaptive
-        eps, needs velocity and wall_velocity); 0 uses eps (+ wall_margin for walls)."""
+        eps, needs velocity and wall_velocity); 0 uses eps (+ wall_margin for walls).
+        velocity_after: a second velocity (the step's solved one): a contact is active when it
+        closes by either (None: velocity alone)."""
         walls = model.walls
         if velocity is None:
             velocity = np.zeros_like(position)
         if wall_velocity is None:
             wall_velocity = np.zeros((walls.count, self.dim))
+        if velocity_after is None:
+            velocity_after = velocity
         while True:
             count = _kernels.build_contacts(
-                position, velocity, model.radius, model.material, model.friction, eps,
+                position, velocity, velocity_after, model.radius, model.material, model.friction, eps,
                 pair_start, pair_j, wall_point, walls.normal, walls.material, wall_velocity,
                 wall_margin, approach_h, gravity_reach, self._body_a, self._body_b,
                 self._wall, self._key, self._gap, self._normal, self._mu)
@@ -85,3 +89,22 @@ def match_previous(previous_keys: np.ndarray, keys: np.ndarray) -> tuple[np.ndar
     index = np.empty(keys.shape[0], np.int64)
     same = _kernels.match_keys(previous_keys, keys, index)
     return index, bool(same)
+
+
+def merge_kept(kept: ContactSet, found: ContactSet, planes: int) -> ContactSet:
+    """`found` with the body-pair and plane contacts of `kept` that it lacks, in key order: a
+    recheck's set (integrate/stepper.py) keeps every contact an earlier solve of the step
+    had, so the set only grows. Contacts with the drums' cylinders (wall >= planes, appended
+    by effects/drum.py with their own wall rows) come from `found` alone."""
+    index, _ = match_previous(found.key, kept.key)
+    extra = np.flatnonzero((index < 0) & ((kept.body_b >= 0) | (kept.wall < planes)))
+    if extra.size == 0:
+        return found
+    order = np.argsort(np.concatenate([found.key, kept.key[extra]]), kind="stable")
+
+    def joined(name):
+        return np.concatenate([getattr(found, name), getattr(kept, name)[extra]])[order]
+
+    return ContactSet(*(joined(name) for name in ("body_a", "body_b", "wall", "key", "gap",
+                                                  "normal", "mu")),
+                      found.wall_material, found.wall_angular_velocity)

@@ -26,6 +26,12 @@ class StepSettings:
     than epsilon / h cannot pass through a wall or another body unseen, while bodies moving
     together keep the plain epsilon (False: Phi <= epsilon as given).
 
+    recheck_contacts: after the solve, the contacts that the solved velocity would close
+    within the step are looked for too (adaptive_epsilon only); if one the step left out
+    would end the step overlapping, the step is solved again with them (a bounce, or a push
+    through a chain, changes a contact's closing speed within the step;
+    Simulation._missed_contacts).
+
     domain: (lower, upper) corners of a box every body centre must stay in; a step that would
     take a body out stops with SimulationError, before the state changes. None: no check.
 
@@ -51,6 +57,7 @@ class StepSettings:
     rolling_facets: int = 4
     max_recovery_speed: float | None = None
     adaptive_epsilon: bool = True
+    recheck_contacts: bool = True
     domain: tuple | None = None
     on_unsolved: str = "warn"
     fallback_solver: object = None

@@ -7,7 +7,7 @@ from dataclasses import dataclass, asdict, replace
 
 import numpy as np
 
-from ..contact import ContactFinder, match_previous
+from ..contact import ContactFinder, match_previous, merge_kept
 from ..effects import HOOKS, StepContext, effects_for
 from ..effects.coulomb import CoulombFixedPoint
 from ..model import SPEED_LIMIT
@@ -20,6 +20,10 @@ from .settings import StepSettings
 
 # Default eps-active margin as a fraction of the median radius (used when none is given).
 DEFAULT_EPSILON_FRACTION = 0.25
+# Solves a step may add when its solved velocity closes contacts it left out (recheck_contacts),
+# and the overlap (a fraction of eps) a left-out contact may end the step with before it does
+MAX_RECHECKS = 8
+RECHECK_OVERLAP = 1e-3
 
 
 class SimulationError(RuntimeError):
@@ -100,6 +104,14 @@ class Simulation:
         self.fallbacks = 0  # steps the fallback solver had to solve
         self.cell_list = CellList(model.radius, model.dim)
         self.contact_finder = ContactFinder(model.dim, capacity=max(64, 4 * model.body_count))
+        # the recheck follows the velocities, as the reach of adaptive_epsilon does
+        self._recheck = settings.recheck_contacts and settings.adaptive_epsilon
+        # two, taken in turn: a recheck compares its set with the one the last solve used,
+        # whose arrays must stay intact while the new one is found
+        self._recheck_finders = [ContactFinder(model.dim, capacity=max(64, 4 * model.body_count))
+                                 for _ in range(2 if self._recheck else 0)]
+        self.rechecked_steps = 0  # steps solved again with the contacts the recheck found
+        self.rechecks = 0         # those solves (at most MAX_RECHECKS a step)
         # each hook is called only on the effects that override it (effects/base.py)
         self._hooks = {hook: [e for e in self.effects.values() if type(e).overrides(hook)]
                        for hook in HOOKS}
@@ -162,15 +174,18 @@ class Simulation:
             raise ValueError("epsilon must be given for a scene of point masses (radius 0)")
         return DEFAULT_EPSILON_FRACTION * float(np.median(positive))
 
-    def body_margins(self) -> np.ndarray | None:
+    def body_margins(self, velocity_after=None) -> np.ndarray | None:
         """Per-body growth of the neighbor search's reach this step (adaptive_epsilon): the
         distance the body can travel, h (|v_i| + h |g|), so every pair that could close within
         the step is a candidate; the contact kernel then keeps those whose relative closing
         speed can actually bring them within eps (a shaken bed moving as one keeps eps).
-        None when off."""
+        velocity_after: |v_i| the larger of the two velocities'. None when off."""
         if not self.settings.adaptive_epsilon or self.model.body_count == 0:
             return None
         speed = np.sqrt(np.einsum("ij,ij->i", self.state.velocity, self.state.velocity))
+        if velocity_after is not None:
+            speed = np.maximum(speed, np.sqrt(np.einsum("ij,ij->i", velocity_after,
+                                                        velocity_after)))
         return self.step_size * (speed + self.step_size * self._gravity_magnitude)
 
     def _check_finite_state(self) -> None:
@@ -198,20 +213,28 @@ class Simulation:
     def step(self) -> StepStats:
         self._check_finite_state()
         t0 = time.perf_counter()
-        ctx, contacts = self._find_contacts()
-        previous_index, same = match_previous(self._previous_keys, contacts.key)
-        t1 = time.perf_counter()
+        ctx, contacts = self._find_contacts(self.contact_finder)
+        seconds = dict(neighbor=time.perf_counter() - t0, assembly=0.0, solve=0.0)
         v = self.state.generalized_velocity()
-        free_momentum = self._free_momentum(ctx, contacts, v)
-        qp, warm_impulse = self._assemble(ctx, contacts, free_momentum, previous_index, same)
-        t2 = time.perf_counter()
-        result = self._solve(qp, self.sqrt_mass * v, warm_impulse)
-        for effect in self._hooks["after_solve"]:
-            result = effect.after_solve(ctx, qp, result, self._solve)
+        qp, result = self._contact_solve(ctx, contacts, v, seconds)
+        for recheck in range(MAX_RECHECKS if self._recheck else 0):
+            t = time.perf_counter()
+            missed = self._missed_contacts(contacts, result.x / self.sqrt_mass,
+                                           self._recheck_finders[recheck % 2])
+            seconds["neighbor"] += time.perf_counter() - t
+            if missed is None:
+                break
+            self.rechecks += 1
+            self.rechecked_steps += recheck == 0
+            solved = contacts.key.copy(), qp.row_start.copy(), result.impulse
+            ctx, contacts = missed
+            done = result.iterations
+            qp, result = self._contact_solve(ctx, contacts, v, seconds, solved)
+            result.iterations += done
+        t3 = time.perf_counter()
         v_new = result.x / self.sqrt_mass
         self._apply_failure_policy(result, v_new, contacts)
         self._check_bounded(v_new, result.impulse)
-        t3 = time.perf_counter()
         self._integrate(v_new)
         for effect in self._hooks["after_step"]:
             effect.after_step(ctx, result)
@@ -225,13 +248,71 @@ class Simulation:
             step=self.step_count, time=self.state.time, contacts=contacts.count,
             rows=qp.n_rows, nnz=qp.nnz, iterations=result.iterations,
             residual=result.residual, violation=result.violation, status=result.message,
-            solved=result.solved, solver_setup=result.setup, seconds_neighbor=t1 - t0,
-            seconds_assembly=t2 - t1, seconds_solve=t3 - t2, seconds_integrate=t4 - t3,
+            solved=result.solved, solver_setup=result.setup,
+            seconds_neighbor=seconds["neighbor"], seconds_assembly=seconds["assembly"],
+            seconds_solve=seconds["solve"], seconds_integrate=t4 - t3,
             min_gap=float(contacts.gap.min()) if contacts.count else float("inf"),
             largest_reach=ctx.reach)
         self.step_count += 1
         self.history.append(stats)
         return stats
+
+    def _contact_solve(self, ctx, contacts, v, seconds, solved=None):
+        """The QP of the contacts and its solution (with the effects' after-solve stages);
+        adds the assembly and solve times to `seconds`. Warm-started from the last step's
+        impulses, or (a recheck) from those of `solved` = (keys, row_start, impulse), the
+        solve of this step it extends."""
+        t1 = time.perf_counter()
+        keys, row_start, impulse = solved or (self._previous_keys, self._previous_row_start,
+                                              self._previous_impulse)
+        previous_index, same = match_previous(keys, contacts.key)
+        free_momentum = self._free_momentum(ctx, contacts, v)
+        qp = self._assemble(ctx, contacts, free_momentum, same and solved is None)
+        warm_impulse = warm_start_impulses(previous_index, row_start, impulse, qp.row_start)
+        t2 = time.perf_counter()
+        result = self._solve(qp, self.sqrt_mass * v, warm_impulse)
+        for effect in self._hooks["after_solve"]:
+            result = effect.after_solve(ctx, qp, result, self._solve)
+        seconds["assembly"] += t2 - t1
+        seconds["solve"] += time.perf_counter() - t2
+        return qp, result
+
+    def _missed_contacts(self, contacts, v_new, finder):
+        """The recheck (settings.recheck_contacts): the contacts active by the step's starting
+        or its solved velocity, with those the solve had, if one the step left out would end
+        it overlapping, else None.
+        The activation measures the closing speed at the step's start; the solve can change it
+        within the step (a bounce, a push through a chain), and a pair it then closes overlaps
+        by up to h times that speed before the next step sees it."""
+        model = self.model
+        after = v_new.reshape(model.body_count, model.dof_per_body)[:, :model.dim]
+        ctx, found = self._find_contacts(finder, after, self._pairs_may_close(after))
+        union = merge_kept(contacts, found, model.walls.count)
+        index, _ = match_previous(contacts.key, union.key)
+        new = np.flatnonzero(index < 0)
+        if new.size == 0:
+            return None
+        b, w = union.body_b[new], union.wall[new]
+        other = np.empty((new.size, model.dim))
+        pair = b >= 0
+        other[pair] = after[b[pair]]
+        other[~pair] = ctx.wall_velocity[w[~pair]]
+        closing = -np.einsum("ij,ij->i", after[union.body_a[new]] - other, union.normal[new])
+        if np.all(union.gap[new] - self.step_size * closing >= -RECHECK_OVERLAP * self.epsilon):
+            return None
+        return ctx, union
+
+    def _pairs_may_close(self, after) -> bool:
+        """Whether a pair the neighbor search did not propose could end the step overlapping.
+        Such a pair was not active, Phi > eps + h max(0, c) with c its closing speed at the
+        start, and overlaps at the end, Phi < h c' with c' the solved one's: so
+        h (c' - c) > eps, and c' - c <= |dv_a - dv_b| <= 2 max_i |dv_i - mean dv| (dv the
+        step's change of velocity). A bed pushed as one, or falling, changes its velocities
+        alike and needs no new search; the walls' contacts are rechecked in any case."""
+        v = self.state.velocity
+        change = after - v
+        spread = np.sqrt(np.sum((change - change.mean(axis=0))**2, axis=1)).max()
+        return 2.0 * self.step_size * spread > self.epsilon
 
     def _wall_motion(self, t: float):
         """The walls' points at t and their mean velocity over the step."""
@@ -240,19 +321,22 @@ class Simulation:
             return walls.point, self._static_wall_velocity
         return walls.points_at(t), walls.step_velocity(t, self.step_size)
 
-    def _find_contacts(self):
+    def _find_contacts(self, finder, velocity_after=None, search=True):
         """The eps-active set of eq. (15), with the effects' extra contacts; the step's
-        context."""
+        context. velocity_after (the recheck): also the contacts that velocity closes;
+        search=False keeps the neighbor search's last candidate pairs."""
         model, state, h = self.model, self.state, self.step_size
         wall_point, wall_velocity = self._wall_motion(state.time)
-        margin = self.body_margins()
-        pair_start, pair_j = self.cell_list.update(state.position, self.epsilon, margin)
+        margin = self.body_margins(velocity_after)
+        if search:
+            self._pairs = self.cell_list.update(state.position, self.epsilon, margin)
+        pair_start, pair_j = self._pairs
         wall_margin = h * np.sqrt(np.sum(wall_velocity**2, axis=1))
         adaptive = margin is not None
-        contacts = self.contact_finder.find(
+        contacts = finder.find(
             model, state.position, self.epsilon, pair_start, pair_j, wall_point, wall_margin,
             state.velocity, wall_velocity, h if adaptive else 0.0,
-            h * h * self._gravity_magnitude if adaptive else 0.0)
+            h * h * self._gravity_magnitude if adaptive else 0.0, velocity_after)
         reach = self.epsilon + (2.0 * float(margin.max()) if adaptive else 0.0)
         ctx = StepContext(t=state.time, step_size=h, state=state, reach=reach,
                           wall_velocity=wall_velocity)
@@ -270,15 +354,14 @@ class Simulation:
             effect.contact_forces(ctx, contacts, force)
         return self.mass_diagonal * v + self.step_size * force
 
-    def _assemble(self, ctx, contacts, free_momentum, previous_index, same_pattern):
-        """The QP of eq. (16) with the effects' bounds, and its warm start (last step's
-        impulses of the contacts that persist)."""
+    def _assemble(self, ctx, contacts, free_momentum, same_pattern):
+        """The QP of eq. (16) with the effects' bounds; same_pattern: A has the sparsity the
+        assembler's last QP had."""
         qp = self.assembler.assemble(contacts, self.step_size, free_momentum,
                                      ctx.wall_velocity, same_pattern)
         for effect in self._hooks["bounds"]:
             effect.bounds(ctx, qp, contacts, free_momentum / self.mass_diagonal)
-        return qp, warm_start_impulses(previous_index, self._previous_row_start,
-                                       self._previous_impulse, qp.row_start)
+        return qp
 
     def _solve(self, qp, warm_x, warm_impulse):
         """The solver, then (a step it leaves unsolved) the fallback solver, which must say so."""

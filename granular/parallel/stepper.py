@@ -86,6 +86,10 @@ class DistributedSimulation:
                  rebalance_every: int = 0, rebalance_threshold: float = REBALANCE_THRESHOLD):
         if settings.epsilon is None:
             settings = replace(settings, epsilon=Simulation._default_epsilon(model))
+        # not across ranks yet: a recheck needs the ghosts within the reach of the solved
+        # velocities too, a second exchange (docs/parallel.md); the run is the one-rank
+        # run with recheck_contacts off
+        settings = replace(settings, recheck_contacts=False)
         self._refuse_unsupported(model, settings)
         self.comm = comm
         self.rank, self.size = comm.Get_rank(), comm.Get_size()
