@@ -1,7 +1,10 @@
 # The paper's Brazil-nut case (Anitescu 2005, sec. 10.2): 200 small disks and one large
-# (3x their diameter), mu = 0.5 at every contact, a vertically shaken box, 750 steps of
+# (3x their diameter), mu = 0.5 at every contact, a vertically shaken box, steps of
 # h = 0.1 s, eps = 0.4. The paper leaves the box and the drive open: a box 16 small
 # diameters wide, shaken at 0.5 Hz (20 steps a shake) with amplitude 3 m, Gamma = 3.
+# The paper ran 750 steps (75 s); here the intruder surfaces after ~48 shakes (97 s: no
+# disk is pushed into another since the stepper rechecks its contacts, docs/benchmarks.md),
+# so the run is 1200 steps.
 dim: 2
 materials:
   - {name: default, friction: 0.5, density: 1.0}
@@ -24,7 +27,7 @@ drive:
   frequency: 0.5
 run:
   step_size: 0.1
-  duration: 75.0
+  duration: 120.0
   epsilon: 0.4
 output:
   frame_interval: 0.5
