@@ -372,9 +372,9 @@ def test_a_push_through_a_resting_chain_is_solved_again_until_nothing_is_missed(
     """A disk arriving at 2 m/s (plastic, e = 0) at a resting one 0.5 mm away, two more at
     rest 3 mm apart beyond it (eps = r/4 = 2.5 mm): the neighbor search proposes no pair of
     the resting disks (their reach is eps), the impact sends the first pair on at 1 m/s, and
-    the second disk would end the 10 ms step 7 mm inside the third. The first recheck's new search finds that
-    pair (the velocities change unalike: 2 h |dv_a - dv_b| > eps); its solve moves the third
-    disk into the fourth, which only a second recheck sees. Each pair may close its gap within
+    the second disk would end the 10 ms step 7 mm inside the third. The first recheck's new
+    search finds that pair (the velocities change unalike: 2 h |dv_a - dv_b| > eps); its solve
+    moves the third disk into the fourth, which only a second recheck sees. Each pair may close its gap within
     the step and no more (the rows -Phi/h): the four end the step with no overlap, momentum
     kept, no energy gained."""
     r, h = 0.01, 1e-2
@@ -400,6 +400,7 @@ def test_a_push_through_a_resting_chain_is_solved_again_until_nothing_is_missed(
     assert gaps[1] < -4e-3 and sim.rechecks == 0
     gaps, up, sim, start = ends[True]
     assert sim.rechecked_steps == 1 and sim.rechecks == 2 and sim.contacts.count == 3
+    assert sim.history[0].rechecks == 2
     assert gaps.min() > -1e-7
     assert up.sum() == pytest.approx(2.0, rel=1e-6)
     assert sim.kinetic_energy() <= start

@@ -206,8 +206,8 @@ def _run_step(args):
 
 def run_log_summary(run_directory) -> dict:
     """Totals of a run's log.jsonl: seconds per phase (all steps, and without the first,
-    which carries numba's compilation or cache load), iterations, capped and unsolved
-    steps."""
+    which carries numba's compilation or cache load), iterations, capped, unsolved and
+    rechecked steps."""
     path = Path(run_directory) / "log.jsonl"
     records = [json.loads(line) for line in path.read_text().splitlines()]
     if not records:
@@ -228,7 +228,9 @@ def run_log_summary(run_directory) -> dict:
         # capped: by the solver, or by the first solver of a step a fallback then solved
         capped_steps=sum("max iterations" in r["status"] for r in records),
         unsolved_steps=sum(not r["solved"] for r in records),
-        fallback_steps=sum("fallback" in r["status"] for r in records))
+        fallback_steps=sum("fallback" in r["status"] for r in records),
+        # steps solved again by the contact recheck (logs written before it have no column)
+        rechecked_steps=sum(r.get("rechecks", 0) > 0 for r in records))
 
 
 def _run_runlog(args):

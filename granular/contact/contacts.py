@@ -71,10 +71,11 @@ class ContactFinder:
             velocity_after = velocity
         while True:
             count = _kernels.build_contacts(
-                position, velocity, velocity_after, model.radius, model.material, model.friction, eps,
-                pair_start, pair_j, wall_point, walls.normal, walls.material, wall_velocity,
-                wall_margin, approach_h, gravity_reach, self._body_a, self._body_b,
-                self._wall, self._key, self._gap, self._normal, self._mu)
+                position, velocity, velocity_after, model.radius, model.material,
+                model.friction, eps, pair_start, pair_j, wall_point, walls.normal,
+                walls.material, wall_velocity, wall_margin, approach_h, gravity_reach,
+                self._body_a, self._body_b, self._wall, self._key, self._gap, self._normal,
+                self._mu)
             if count <= self.capacity:
                 break
             self._allocate(2 * count)

@@ -51,6 +51,8 @@ class StepStats:
     # the largest eps-active reach any contact of the step had: epsilon, plus twice the
     # largest per-body margin under adaptive_epsilon
     largest_reach: float = 0.0
+    # solves the recheck of the contact set added (recheck_contacts; iterations include them)
+    rechecks: int = 0
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -217,6 +219,7 @@ class Simulation:
         seconds = dict(neighbor=time.perf_counter() - t0, assembly=0.0, solve=0.0)
         v = self.state.generalized_velocity()
         qp, result = self._contact_solve(ctx, contacts, v, seconds)
+        rechecks = 0
         for recheck in range(MAX_RECHECKS if self._recheck else 0):
             t = time.perf_counter()
             missed = self._missed_contacts(contacts, result.x / self.sqrt_mass,
@@ -224,13 +227,14 @@ class Simulation:
             seconds["neighbor"] += time.perf_counter() - t
             if missed is None:
                 break
-            self.rechecks += 1
-            self.rechecked_steps += recheck == 0
+            rechecks += 1
             solved = contacts.key.copy(), qp.row_start.copy(), result.impulse
             ctx, contacts = missed
             done = result.iterations
             qp, result = self._contact_solve(ctx, contacts, v, seconds, solved)
             result.iterations += done
+        self.rechecks += rechecks
+        self.rechecked_steps += rechecks > 0
         t3 = time.perf_counter()
         v_new = result.x / self.sqrt_mass
         self._apply_failure_policy(result, v_new, contacts)
@@ -252,7 +256,7 @@ class Simulation:
             seconds_neighbor=seconds["neighbor"], seconds_assembly=seconds["assembly"],
             seconds_solve=seconds["solve"], seconds_integrate=t4 - t3,
             min_gap=float(contacts.gap.min()) if contacts.count else float("inf"),
-            largest_reach=ctx.reach)
+            largest_reach=ctx.reach, rechecks=rechecks)
         self.step_count += 1
         self.history.append(stats)
         return stats
