@@ -349,7 +349,9 @@ def test_deep_overlap_separates_at_most_at_the_recovery_speed(dim):
     assert all(s.solved for s in sim.history)
     pair_gap = np.linalg.norm(state.position[1] - state.position[0]) - 2 * r
     floor_gap = state.position[2, -1] - r
-    assert max(speeds) <= cap * (1 + 1e-6)
+    # the cap is a bound of the rows: a solver stopping at a relative residual may pass it
+    # by its tolerance x v_ref (the cap is the largest bound)
+    assert max(speeds) <= cap * (1 + 1e-6) + speed_error(sim, cap)
     assert pair_gap > -1e-9 and floor_gap > -1e-9      # separated within ~0.025/0.2 s
     # uncapped (the paper's eq. 16): the whole overlap in one step, |Phi|/h = 25 m/s
     model, state = overlapping_scene(dim, r, gravity=False)
@@ -500,7 +502,8 @@ def test_step_size_extremes_column_rests_and_ball_lands(h):
     steps = int(min(1.0 / h, 2000))
     history = run_checked(sim, steps)
     impact = np.sqrt(2 * G * 0.25)
-    assert min(s.min_gap for s in history) > -1e-9 - h * speed_error(sim, impact)
+    # the landing step's reference speed is its free-flight approach, the impact plus g h
+    assert min(s.min_gap for s in history) > -1e-9 - h * speed_error(sim, impact + G * h)
     if h * steps >= 0.3:
         resting = speed_error(sim, G * h)
         assert state.position[0, 1] == pytest.approx(0.05, abs=1e-9 + h * resting)
