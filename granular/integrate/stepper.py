@@ -107,7 +107,8 @@ class Simulation:
         self.cell_list = CellList(model.radius, model.dim)
         self.contact_finder = ContactFinder(model.dim, capacity=max(64, 4 * model.body_count))
         # the recheck follows the velocities, as the reach of adaptive_epsilon does
-        self._recheck = settings.recheck_contacts and settings.adaptive_epsilon
+        self._recheck = settings.recheck_contacts and settings.adaptive_epsilon \
+            and model.body_count > 0
         # two, taken in turn: a recheck compares its set with the one the last solve used,
         # whose arrays must stay intact while the new one is found
         self._recheck_finders = [ContactFinder(model.dim, capacity=max(64, 4 * model.body_count))
@@ -290,7 +291,8 @@ class Simulation:
         by up to h times that speed before the next step sees it."""
         model = self.model
         after = v_new.reshape(model.body_count, model.dof_per_body)[:, :model.dim]
-        ctx, found = self._find_contacts(finder, after, self._pairs_may_close(after))
+        ctx, found = self._find_contacts(finder, after,
+                                         self._pairs_may_close(after - self.state.velocity))
         union = merge_kept(contacts, found, model.walls.count)
         index, _ = match_previous(contacts.key, union.key)
         new = np.flatnonzero(index < 0)
@@ -306,15 +308,13 @@ class Simulation:
             return None
         return ctx, union
 
-    def _pairs_may_close(self, after) -> bool:
+    def _pairs_may_close(self, change) -> bool:
         """Whether a pair the neighbor search did not propose could end the step overlapping.
         Such a pair was not active, Phi > eps + h max(0, c) with c its closing speed at the
         start, and overlaps at the end, Phi < h c' with c' the solved one's: so
         h (c' - c) > eps, and c' - c <= |dv_a - dv_b| <= 2 max_i |dv_i - mean dv| (dv the
         step's change of velocity). A bed pushed as one, or falling, changes its velocities
         alike and needs no new search; the walls' contacts are rechecked in any case."""
-        v = self.state.velocity
-        change = after - v
         spread = np.sqrt(np.sum((change - change.mean(axis=0))**2, axis=1)).max()
         return 2.0 * self.step_size * spread > self.epsilon
 
