@@ -374,9 +374,9 @@ def test_a_push_through_a_resting_chain_is_solved_again_until_nothing_is_missed(
     the resting disks (their reach is eps), the impact sends the first pair on at 1 m/s, and
     the second disk would end the 10 ms step 7 mm inside the third. The first recheck's new
     search finds that pair (the velocities change unalike: 2 h |dv_a - dv_b| > eps); its solve
-    moves the third disk into the fourth, which only a second recheck sees. Each pair may close its gap within
-    the step and no more (the rows -Phi/h): the four end the step with no overlap, momentum
-    kept, no energy gained."""
+    moves the third disk into the fourth, which only a second recheck sees. Each pair may close
+    its gap within the step and no more (the rows -Phi/h): the four end the step with no
+    overlap, momentum kept, no energy gained."""
     r, h = 0.01, 1e-2
     ends = {}
     for recheck in (False, True):
