@@ -404,3 +404,23 @@ def test_a_push_through_a_resting_chain_is_solved_again_until_nothing_is_missed(
     assert gaps.min() > -1e-7
     assert up.sum() == pytest.approx(2.0, rel=1e-6)
     assert sim.kinetic_energy() <= start
+
+
+def test_a_recheck_that_runs_out_of_solves_says_so_in_the_status(monkeypatch):
+    """The chain above needs two rechecks; allowed one, the step keeps its last solve (the
+    third disk ends inside the fourth) and its status says the recheck stopped."""
+    from granular.integrate import stepper
+    monkeypatch.setattr(stepper, "MAX_RECHECKS", 1)
+    r, h = 0.01, 1e-2
+    scene = Scene(dim=2, gravity=np.zeros(2))
+    scene.add_material("default", friction=0.3)
+    heights = np.cumsum([0.0, 2 * r + 0.5e-3, 2 * r + 3e-3, 2 * r + 3e-3])
+    scene.add_bodies(np.column_stack([np.zeros(4), heights]), r,
+                     velocities=[[0.0, 2.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    model, state = scene.build()
+    sim = Simulation(model, state, h, solver=DualSolver(tolerance=1e-10), cone="exact")
+    stats = sim.step()
+    assert stats.solved and stats.rechecks == 1
+    assert stats.status.endswith("contact recheck stopped after 1 solves")
+    gaps = np.linalg.norm(np.diff(state.position, axis=0), axis=1) - 2 * r
+    assert gaps[2] < -1e-4

@@ -234,6 +234,9 @@ class Simulation:
             done = result.iterations
             qp, result = self._contact_solve(ctx, contacts, v, seconds, solved)
             result.iterations += done
+        if rechecks == MAX_RECHECKS:   # its last solve was not rechecked: the log says so
+            result.detail = "; ".join(filter(None, [
+                result.detail, f"contact recheck stopped after {MAX_RECHECKS} solves"]))
         self.rechecks += rechecks
         self.rechecked_steps += rechecks > 0
         t3 = time.perf_counter()
