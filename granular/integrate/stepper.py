@@ -239,10 +239,12 @@ class Simulation:
                 result.detail, f"contact recheck stopped after {MAX_RECHECKS} solves"]))
         self.rechecks += rechecks
         self.rechecked_steps += rechecks > 0
-        t3 = time.perf_counter()
+        t = time.perf_counter()
         v_new = result.x / self.sqrt_mass
         self._apply_failure_policy(result, v_new, contacts)
         self._check_bounded(v_new, result.impulse)
+        t3 = time.perf_counter()
+        seconds["solve"] += t3 - t
         self._integrate(v_new)
         for effect in self._hooks["after_step"]:
             effect.after_step(ctx, result)
