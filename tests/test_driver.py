@@ -88,6 +88,22 @@ def test_ctrl_c_between_checkpoints_resumes_to_solver_accuracy(tmp_path, monkeyp
     np.testing.assert_allclose(split["position"], whole["position"], atol=10 * auto.TOLERANCE)
 
 
+def test_a_run_written_before_a_step_column_existed_resumes(tmp_path):
+    """A run directory from a version whose StepStats lacked a later column (here `rechecks`,
+    added with the contact recheck) resumes: the column is made with its default for the
+    steps already taken, and the trajectory reads back whole."""
+    from granular.io.hdf5 import read_trajectory
+    out = driver.run(small_config(duration=0.1), tmp_path / "run", quiet=True)
+    with h5py.File(out / "trajectory.h5", "a") as f:
+        del f["steps/rechecks"]
+    driver.resume(out, quiet=True, overrides=["run.duration=0.2"])
+    with h5py.File(out / "trajectory.h5") as f:
+        rechecks = f["steps/rechecks"][:]
+        assert rechecks.shape == f["steps/step"].shape == (40,)
+        assert np.all(rechecks[:20] == 0)
+    assert read_trajectory(out).time[-1] == pytest.approx(0.2)
+
+
 def test_refuses_to_overwrite_a_run(tmp_path):
     out = driver.run(small_config(duration=0.02), tmp_path / "run", quiet=True)
     with pytest.raises(ValueError, match="already holds a run"):

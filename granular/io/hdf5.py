@@ -188,7 +188,10 @@ class TrajectoryWriter:
                 raise TrajectoryDamaged(f"{path}: belongs to another run (run id {found or '?'}, "
                                         f"config.yaml's is {run_id})")
             held = committed_frames(src, verify=True)
-            steps_held = min(src["steps"][name].shape[0] for name in _STEP_COLUMNS)
+            # a column a later version added to StepStats is not in an older run's file
+            older = [f for f in fields(StepStats) if f.name not in src["steps"]]
+            steps_held = min(src["steps"][name].shape[0] for name in _STEP_COLUMNS
+                             if name in src["steps"])
             if held < frame_count or steps_held < step_count:
                 raise TrajectoryDamaged(f"{path}: holds {held} frames and {steps_held} steps; "
                                         f"the checkpoint needs {frame_count} and {step_count}")
@@ -212,6 +215,10 @@ class TrajectoryWriter:
                                            chunks=item.chunks)
 
                 src.visititems(copy)
+                for column in older:      # its default for the steps before this version
+                    dst.create_dataset(f"steps/{column.name}",
+                                       data=np.full(step_count, column.default, "f8"),
+                                       maxshape=(None,), chunks=(1024,))
                 if segments is not None and not parts.is_ranked(src):
                     # a one-rank file's bodies went to a part: its frames' own checksums
                     # cover what is left here, the time and the walls
