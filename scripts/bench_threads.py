@@ -28,17 +28,17 @@ import numpy as np
 from granular.bench.step import capture_shaken_bed, memory_bandwidth
 from granular.qp import _dual_block_kernels as bk
 from granular.qp.blocks import ContactBlocks
-from granular.qp.dual_solver import DualSolver
+from granular.qp.dual_solver import DualSolver, with_body_form
 
 # Bytes per contact and APGD iteration the block form must move at least (3D, 3 rows, 12
-# columns): the block (36 doubles, 288 B) and its column indices (12 int64, 96 B) read in both
-# operator passes (768 B); the row vectors (3 doubles each) read or written by the iteration's
+# columns, the body form): the block (36 doubles, 288 B) and its two bodies' first columns
+# (2 int64, 16 B) read in both operator passes (608 B); the row vectors (3 doubles each) read or written by the iteration's
 # vector passes: A x - l (lower read, g written: 48 B), the projected step (y, g_y, mu read,
 # candidate written: 80 B), the curvature test (candidate, y, g_c, g_y, gamma: 120 B), the
 # residual (candidate, g_c, scale, inverse: 96 B), the momentum update (candidate, gamma, g_c,
 # g read; y, gamma, g_y, g written: 192 B); the body velocities (x, 12 per contact, on the
 # bed ~1.4 body dofs per contact row triple) stay in cache and are not counted.
-ITERATION_BYTES = 768 + 48 + 80 + 120 + 96 + 192
+ITERATION_BYTES = 608 + 48 + 80 + 120 + 96 + 192
 
 
 def cpu_idle():
@@ -63,7 +63,8 @@ def best_seconds(function, repeats):
 
 
 def prepared(qp, warm_impulse):
-    """The blocks, scaled as DualSolver's preconditioned form, and a gamma to apply them to."""
+    """The blocks, scaled and in the body form as DualSolver's preconditioned form, and a
+    gamma to apply them to."""
     blocks = ContactBlocks()
     mu = np.ascontiguousarray(qp.mu[: qp.row_start.shape[0] - 1], dtype=float)
     b = blocks.gather(qp, True, mu)
@@ -73,7 +74,8 @@ def prepared(qp, warm_impulse):
     mu_scaled = np.empty(mu.shape[0])
     bk.cone_scaling(b["w"], b["w_start"], qp.row_start, mu, scale, mu_scaled)
     bk.scale_rows(b["block"], b["block_start"], qp.row_start, scale, qp.lower, lower, inverse)
-    ops = (3, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start)
+    ops = with_body_form((3, b["block"], b["cols"], b["block_start"], b["col_start"],
+                          qp.row_start, *bk.NO_BODIES), blocks)
     gamma = np.array(warm_impulse, dtype=float) / scale
     return blocks, mu, ops, gamma, lower
 

@@ -178,6 +178,47 @@ def test_block_form_matches_csc_and_clarabel(dim, mixed):
     assert contact_residuals(qp, pre.x, pre.impulse)["relative"] < 1e-8
 
 
+def test_body_form_passes_match_the_column_passes():
+    """The 3D blocks in the body form (two six-dof groups per contact) give A^T gamma - q and
+    A x - l as the column-index passes and the CSC do; a layout whose columns are not whole
+    bodies (2D's three dofs, or a group out of order) is refused, so those keep the column
+    passes."""
+    from granular.qp import _dual_block_kernels as bk
+    from granular.qp._dual_kernels import times_minus, transpose_times_minus
+    from granular.qp.blocks import ContactBlocks
+    qp, warm_x, _, _ = captured_qp(3, cone="exact", n=120)
+    contacts = qp.row_start.shape[0] - 1
+    b = ContactBlocks().gather(qp, True, np.ascontiguousarray(qp.mu[:contacts]))
+    pair = np.empty((contacts, 2), np.int64)
+    body = np.empty(36 * contacts)
+    assert bk.body_layout(b["cols"], b["col_start"], b["block"], pair, body)
+    assert np.any(pair[:, 1] < 0) and np.any(pair[:, 1] >= 0)     # walls and sphere pairs
+    columns = (3, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start)
+    rng = np.random.default_rng(3)
+    gamma, x = rng.normal(size=qp.n_rows), rng.normal(size=qp.n_vars)
+    results = []
+    for ops in ((*columns, *bk.NO_BODIES), (*columns, pair, body)):
+        out_x, out_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
+        bk.SERIAL.transpose_times_minus(*ops, gamma, qp.q, out_x, np.empty((1, qp.n_vars)))
+        bk.SERIAL.times_minus(*ops, x, qp.lower, out_g)
+        results.append((out_x, out_g))
+    csc_x, csc_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
+    transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q, csc_x)
+    times_minus(qp.col_ptr, qp.row_index, qp.values, x, qp.lower, csc_g)
+    for out_x, out_g in results:
+        assert np.allclose(out_x, csc_x, rtol=0, atol=1e-12 * np.abs(csc_x).max())
+        assert np.allclose(out_g, csc_g, rtol=0, atol=1e-12 * np.abs(csc_g).max())
+    shuffled = b["cols"].copy()
+    shuffled[b["col_start"][5] + 1], shuffled[b["col_start"][5] + 2] = \
+        shuffled[b["col_start"][5] + 2], shuffled[b["col_start"][5] + 1]
+    assert not bk.body_layout(shuffled, b["col_start"], b["block"], pair, body)
+    qp2, _, _, _ = captured_qp(2, cone="exact", n=60)
+    c2 = qp2.row_start.shape[0] - 1
+    b2 = ContactBlocks().gather(qp2, True, np.ascontiguousarray(qp2.mu[:c2]))
+    assert not bk.body_layout(b2["cols"], b2["col_start"], b2["block"],
+                              np.empty((c2, 2), np.int64), np.empty(36 * c2))
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 def test_preconditioned_solution_meets_the_cone_conditions(dim):
     """Eq. (18)'s conditions at the preconditioned answer, checked in the original variables:

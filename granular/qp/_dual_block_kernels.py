@@ -10,6 +10,14 @@ registers (a loop over a contact's rows in memory cost 4x, measured). The vector
 iteration is fused into three passes over the rows (the projected step with its backtracking
 measure, the curvature test, the residual and momentum update).
 
+Body form (3D, three rows per contact): where every contact's columns are one or two bodies'
+six consecutive dofs (every 3D scene: a wall or fixed body has none), `body_layout` copies the
+(preconditioned) blocks into a fixed 3 x 12 layout with each side's first column (`pair`, -1
+for a contact with one body), and the operator passes loop over exactly two six-column
+groups with contiguous loads: A^T gamma 1.5-1.8x, A x 1.6-2.7x faster per contact than over
+twelve column indices on the captured 1000-sphere bed (docs/solvers.md). Elsewhere `pair` is
+empty (NO_BODIES) and the passes take the column-index loops.
+
 Preconditioning keeps the cone: gamma_c = D_c y_c with D_c = diag(d_n, d_t, d_t) maps the
 Coulomb cone of mu onto the one of mu' = mu d_n / d_t (`cone_scaling`), so APGD runs on y with
 the blocks' rows scaled by D_c (`scale_rows`) and a Euclidean projection on the widened cone.
@@ -20,8 +28,8 @@ common natural-map residual), so the scaling changes the path, not what "converg
 Threads: every pass is written once with its loops over contacts or rows as `prange`
 (`_pass`) and compiled twice: as itself, where prange is a plain loop (`SERIAL`), and as a
 twin compiled with numba's parallel=True whose globals name the other passes' twins
-(`_PARALLEL_NAMESPACE`), where those loops are split over numba's threads (`PARALLEL`). Only A^T gamma is not a loop of independent
-iterations (two contacts of one body add into its columns): in parallel each thread
+(`_PARALLEL_NAMESPACE`), where those loops are split over numba's threads (`PARALLEL`).
+Only A^T gamma is not a loop of independent iterations (two contacts of one body add into its columns): in parallel each thread
 scatters its share of the contacts into its own row of `partial`, and a second loop over
 the columns sums the rows (a column-major gather does 2.2x the scatter's work and a
 colouring starts the threads once per colour: docs/solvers.md, "Threads"). Both variants
@@ -68,10 +76,54 @@ def _parallel(namespace):
 
 
 # ---- operator passes ----------------------------------------------------------------------
+NO_BODIES = (np.empty((0, 2), np.int64), np.empty(0))   # (pair, body): no body form
+
+
+@njit(cache=True, error_model="numpy")
+def body_layout(cols, col_start, block, pair, body):
+    """The body form of 3-row blocks: pair[c] = the first column of each of the contact's one
+    or two six-dof groups (-1 for none), body[36 c + 3 k + i] = row i of the block's k-th
+    column (k = 6 s + m: group s, dof m; zeros where a side is absent). Returns False, with
+    pair and body unusable, where a contact's columns are not such groups."""
+    for c in range(col_start.shape[0] - 1):
+        c0 = col_start[c]
+        width = col_start[c + 1] - c0
+        if width != 6 and width != 12:
+            return False
+        for side in range(2):
+            if 6 * side >= width:
+                pair[c, side] = -1
+                for k in range(18):
+                    body[36 * c + 18 * side + k] = 0.0
+                continue
+            first = cols[c0 + 6 * side]
+            for m in range(6):
+                if cols[c0 + 6 * side + m] != first + m:
+                    return False
+            pair[c, side] = first
+            for k in range(18):
+                body[36 * c + 18 * side + k] = block[3 * (c0 + 6 * side) + k]
+    return True
+
+
 @_pass
-def _scatter(rows, block, cols, block_start, col_start, row_start, lo, hi, gamma, out):
+def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, lo, hi, gamma,
+             out):
     """out[cols_c] += B_c^T gamma_c for the contacts lo..hi-1."""
-    if rows == 3:
+    if pair.shape[0] > 0:
+        for c in range(lo, hi):
+            g0 = gamma[3 * c]
+            g1 = gamma[3 * c + 1]
+            g2 = gamma[3 * c + 2]
+            for side in range(2):
+                first = pair[c, side]
+                if first < 0:
+                    continue
+                p = 36 * c + 18 * side
+                for m in range(6):
+                    out[first + m] += body[p] * g0 + body[p + 1] * g1 + body[p + 2] * g2
+                    p += 3
+    elif rows == 3:
         for c in range(lo, hi):
             g0 = gamma[3 * c]
             g1 = gamma[3 * c + 1]
@@ -100,8 +152,8 @@ def _scatter(rows, block, cols, block_start, col_start, row_start, lo, hi, gamma
 
 
 @_pass
-def _transpose_times_minus(rows, block, cols, block_start, col_start, row_start, gamma, q, x,
-                           partial):
+def _transpose_times_minus(rows, block, cols, block_start, col_start, row_start, pair, body,
+                           gamma, q, x, partial):
     """x = B^T gamma - q: per contact, its block's columns scattered into x. With
     partial.shape[0] = k > 1 chunks, chunk t's contacts go into partial[t] (one chunk per
     thread in the parallel variant) and x sums the chunks."""
@@ -111,14 +163,14 @@ def _transpose_times_minus(rows, block, cols, block_start, col_start, row_start,
     if chunks <= 1:
         for j in range(n_vars):
             x[j] = -q[j]
-        _scatter(rows, block, cols, block_start, col_start, row_start, 0, n_contacts, gamma,
-                 x)
+        _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, 0,
+                 n_contacts, gamma, x)
     else:
         for t in prange(chunks):
             own = partial[t]
             for j in range(n_vars):
                 own[j] = 0.0
-            _scatter(rows, block, cols, block_start, col_start, row_start,
+            _scatter(rows, block, cols, block_start, col_start, row_start, pair, body,
                      t * n_contacts // chunks, (t + 1) * n_contacts // chunks, gamma, own)
         for j in prange(n_vars):
             s = -q[j]
@@ -128,11 +180,31 @@ def _transpose_times_minus(rows, block, cols, block_start, col_start, row_start,
 
 
 @_pass
-def _times_minus(rows, block, cols, block_start, col_start, row_start, x, lower, g):
+def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, body, x, lower,
+                 g):
     """g = B x - l: per contact, its columns of x gathered through its block (the branch on
     `rows` outside the loops: inside them the loop ran 4x slower within apgd)."""
     n_contacts = row_start.shape[0] - 1
-    if rows == 3:
+    if pair.shape[0] > 0:
+        for c in prange(n_contacts):
+            y0 = -lower[3 * c]
+            y1 = -lower[3 * c + 1]
+            y2 = -lower[3 * c + 2]
+            for side in range(2):
+                first = pair[c, side]
+                if first < 0:
+                    continue
+                p = 36 * c + 18 * side
+                for m in range(6):
+                    xm = x[first + m]
+                    y0 += body[p] * xm
+                    y1 += body[p + 1] * xm
+                    y2 += body[p + 2] * xm
+                    p += 3
+            g[3 * c] = y0
+            g[3 * c + 1] = y1
+            g[3 * c + 2] = y2
+    elif rows == 3:
         for c in prange(n_contacts):
             c0 = col_start[c]
             y0, y1, y2 = _block_times3(block, cols, 3 * c0, c0, col_start[c + 1] - c0, x,
@@ -166,11 +238,11 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, x, lower,
 
 
 @_pass
-def _evaluate(rows, block, cols, block_start, col_start, row_start, q, lower, gamma, x, g,
-              partial):
-    _transpose_times_minus(rows, block, cols, block_start, col_start, row_start, gamma, q, x,
-                           partial)
-    _times_minus(rows, block, cols, block_start, col_start, row_start, x, lower, g)
+def _evaluate(rows, block, cols, block_start, col_start, row_start, pair, body, q, lower, gamma,
+              x, g, partial):
+    _transpose_times_minus(rows, block, cols, block_start, col_start, row_start, pair, body,
+                           gamma, q, x, partial)
+    _times_minus(rows, block, cols, block_start, col_start, row_start, pair, body, x, lower, g)
 
 
 @_pass
@@ -182,8 +254,8 @@ def _sum_squares(v):
 
 
 @_pass
-def power_lipschitz(rows, block, cols, block_start, col_start, row_start, iterations,
-                    work_rows, work_rows2, work_vars, partial):
+def power_lipschitz(rows, block, cols, block_start, col_start, row_start, pair, body,
+                    iterations, work_rows, work_rows2, work_vars, partial):
     """Estimate of L = lambda_max(B B^T) by power iteration from a fixed vector."""
     n_rows = work_rows.shape[0]
     zero_rows = np.zeros(n_rows)
@@ -198,8 +270,8 @@ def power_lipschitz(rows, block, cols, block_start, col_start, row_start, iterat
         norm = np.sqrt(norm)
         for i in prange(n_rows):
             work_rows[i] /= norm
-        _evaluate(rows, block, cols, block_start, col_start, row_start, zero_vars, zero_rows,
-                  work_rows, work_vars, work_rows2, partial)
+        _evaluate(rows, block, cols, block_start, col_start, row_start, pair, body, zero_vars,
+                  zero_rows, work_rows, work_vars, work_rows2, partial)
         estimate = np.sqrt(_sum_squares(work_rows2))
         for i in prange(n_rows):
             work_rows[i] = work_rows2[i]
@@ -265,15 +337,21 @@ def _residual_term(y, g_scaled, r0, nr, mu, scale, inverse, omega):
 
 
 @_pass
-def _residual(y, g_scaled, row_start, mu, scale, inverse, omega):
+def _residual(rows, y, g_scaled, row_start, mu, scale, inverse, omega):
     """The natural-map residual of the original variables, max_c |(gamma - P_K(gamma -
     omega g))_c| / omega (_residual_term) over the Coulomb cones of mu: the dual solver's
-    stopping measure (_dual_kernels.natural_map_residual)."""
+    stopping measure (_dual_kernels.natural_map_residual). rows = 3: every contact has three
+    rows, a loop the compiler specialises (a third of the pass's time on the 3D bed)."""
     worst = 0.0
-    for c in prange(row_start.shape[0] - 1):
-        r0 = row_start[c]
-        worst = max(worst, _residual_term(y, g_scaled, r0, row_start[c + 1] - r0, mu[c], scale,
-                                          inverse, omega))
+    if rows == 3:
+        for c in prange(row_start.shape[0] - 1):
+            worst = max(worst, _residual_term(y, g_scaled, 3 * c, 3, mu[c], scale, inverse,
+                                              omega))
+    else:
+        for c in prange(row_start.shape[0] - 1):
+            r0 = row_start[c]
+            worst = max(worst, _residual_term(y, g_scaled, r0, row_start[c + 1] - r0, mu[c],
+                                              scale, inverse, omega))
     return np.sqrt(worst) / omega
 
 
@@ -316,25 +394,33 @@ def scale_rows(block, block_start, row_start, scale, lower, lower_scaled, invers
 
 
 # ---- APGD -------------------------------------------------------------------------------
+@njit(cache=True, inline="always", error_model="numpy")
+def _step_term(y, g_y, step, r0, nr, mu, candidate):
+    a, b, d = _get(y, r0, nr)
+    ga, gb, gd = _get(g_y, r0, nr)
+    pa, pb, pd = _project(a - step * ga, b - step * gb, d - step * gd, nr, mu)
+    _set(candidate, r0, nr, pa, pb, pd)
+    return (pa - a) ** 2 + (pb - b) ** 2 + (pd - d) ** 2
+
+
 @_pass
-def _step(y, g_y, step, row_start, mu, candidate):
-    """candidate = P_K(y - step g_y); returns |candidate - y|^2."""
+def _step(rows, y, g_y, step, row_start, mu, candidate):
+    """candidate = P_K(y - step g_y); returns |candidate - y|^2 (rows = 3: as _residual)."""
     quadratic = 0.0
-    for c in prange(row_start.shape[0] - 1):
-        r0 = row_start[c]
-        nr = row_start[c + 1] - r0
-        a, b, d = _get(y, r0, nr)
-        ga, gb, gd = _get(g_y, r0, nr)
-        pa, pb, pd = _project(a - step * ga, b - step * gb, d - step * gd, nr, mu[c])
-        _set(candidate, r0, nr, pa, pb, pd)
-        quadratic += (pa - a) ** 2 + (pb - b) ** 2 + (pd - d) ** 2
+    if rows == 3:
+        for c in prange(row_start.shape[0] - 1):
+            quadratic += _step_term(y, g_y, step, 3 * c, 3, mu[c], candidate)
+    else:
+        for c in prange(row_start.shape[0] - 1):
+            r0 = row_start[c]
+            quadratic += _step_term(y, g_y, step, r0, row_start[c + 1] - r0, mu[c], candidate)
     return quadratic
 
 
 @_pass
-def apgd(rows, block, cols, block_start, col_start, row_start, q, lower, mu, mu_original,
-         scale, inverse, omega, gamma, lipschitz, tolerance, max_iterations, x, x_c, g, g_y,
-         g_c, y, candidate, best, partial):
+def apgd(rows, block, cols, block_start, col_start, row_start, pair, body, q, lower, mu,
+         mu_original, scale, inverse, omega, gamma, lipschitz, tolerance, max_iterations, x,
+         x_c, g, g_y, g_c, y, candidate, best, partial):
     """Accelerated projected gradient (_dual_kernels.apgd's iteration: Nesterov steps, the
     curvature test of the quadratic upper model, L relaxed by 0.9 per step, gradient
     restarts) on the block form (cones of mu: mu' when preconditioned), from the warm start
@@ -346,9 +432,9 @@ def apgd(rows, block, cols, block_start, col_start, row_start, q, lower, mu, mu_
     along (g_y follows from g by linearity): it is set at the end."""
     n = gamma.shape[0]
     _project_all(gamma, row_start, mu)
-    _evaluate(rows, block, cols, block_start, col_start, row_start, q, lower, gamma, x, g,
-              partial)
-    current = _residual(gamma, g, row_start, mu_original, scale, inverse, omega)
+    _evaluate(rows, block, cols, block_start, col_start, row_start, pair, body, q, lower,
+              gamma, x, g, partial)
+    current = _residual(rows, gamma, g, row_start, mu_original, scale, inverse, omega)
     best_residual = current
     _copy(gamma, best)
     best_is_current = True
@@ -363,8 +449,8 @@ def apgd(rows, block, cols, block_start, col_start, row_start, q, lower, mu, mu_
     for it in range(max_iterations):
         iterations = it + 1
         while True:
-            quadratic = _step(y, g_y, 1.0 / L, row_start, mu, candidate)
-            _evaluate(rows, block, cols, block_start, col_start, row_start, q, lower,
+            quadratic = _step(rows, y, g_y, 1.0 / L, row_start, mu, candidate)
+            _evaluate(rows, block, cols, block_start, col_start, row_start, pair, body, q, lower,
                       candidate, x_c, g_c, partial)
             # f is quadratic: the upper model holds iff d.(g_c - g_y) <= L |d|^2, d = c - y
             # (_dual_kernels.apgd); s > 0: the step went uphill along g_y (restart)
@@ -376,7 +462,7 @@ def apgd(rows, block, cols, block_start, col_start, row_start, q, lower, mu, mu_
             if curvature <= L * quadratic or L > 1e30:
                 break
             L *= 2.0
-        current = _residual(candidate, g_c, row_start, mu_original, scale, inverse, omega)
+        current = _residual(rows, candidate, g_c, row_start, mu_original, scale, inverse, omega)
         if current <= tolerance:
             _copy(candidate, gamma)
             _copy(x_c, x)
@@ -410,8 +496,8 @@ def apgd(rows, block, cols, block_start, col_start, row_start, q, lower, mu, mu_
             _copy(x_c, x)
     else:
         _copy(best, gamma)
-        _evaluate(rows, block, cols, block_start, col_start, row_start, q, lower, gamma, x, g,
-                  partial)
+        _evaluate(rows, block, cols, block_start, col_start, row_start, pair, body, q, lower,
+                  gamma, x, g, partial)
     return iterations, best_residual, L, converged
 
 

@@ -156,6 +156,21 @@ def _reference_velocity(qp, work=None) -> float:
     return v_ref if v_ref > 0.0 else 1.0
 
 
+def with_body_form(ops, blocks: ContactBlocks):
+    """The block passes' operands with the body form of their (scaled) 3-row blocks in
+    buffers of `blocks`, where every contact's columns are whole bodies
+    (_dual_block_kernels.body_layout); else ops unchanged (the column-index passes)."""
+    rows, block, cols, block_start, col_start, row_start = ops[:6]
+    if rows != 3:
+        return ops
+    contacts = row_start.shape[0] - 1
+    pair = blocks.array("pair", 2 * contacts, np.int64).reshape(contacts, 2)
+    body = blocks.array("body", 36 * contacts)
+    if not block_kernels.body_layout(cols, col_start, block, pair, body):
+        return ops
+    return (*ops[:6], pair, body)
+
+
 def scale_warm_start(qp, gamma: np.ndarray, x: np.ndarray) -> float:
     """Replace a warm start gamma (with x = A^T gamma - q) by its best multiple s gamma, the
     minimiser of the dual objective 1/2 |s A^T gamma - q|^2 - s l.gamma over s >= 0 (K is a
@@ -252,7 +267,8 @@ class DualSolver:
         b = self._blocks.gather(qp, True, mu)
         sizes = np.diff(qp.row_start)
         rows = int(sizes[0]) if np.all(sizes == sizes[0]) else block_kernels.MIXED
-        ops = (rows, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start)
+        ops = (rows, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start,
+               *block_kernels.NO_BODIES)
         threads = s.threads if sizes.shape[0] >= PARALLEL_MIN_CONTACTS else 1
         kernels_ = block_kernels.kernels(threads)
         partial = self._blocks.array("partial", threads * qp.n_vars).reshape(threads, qp.n_vars)
@@ -281,6 +297,7 @@ class DualSolver:
             scale[:] = 1.0
             inverse[:] = 1.0
             lower, cone_mu, form = qp.lower, mu, "blocks"
+        ops = with_body_form(ops, self._blocks)
 
         def estimate():
             return kernels_.power_lipschitz(*ops, s.power_iterations, w["work"], w["work2"],
