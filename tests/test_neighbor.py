@@ -89,6 +89,23 @@ def test_per_body_margin_finds_pairs_within_the_grown_reach(dim, rng):
     assert cell_list.large.size == 0
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_bed_whose_margins_grow_together_stays_binned(dim, rng):
+    """A shaken bed: every body's margin about the same and larger than its radius. The
+    pairs are the grown radii's, and only the one body much larger than the rest (an
+    intruder) is queried: the threshold follows the typical reach, not the radius alone (all
+    bodies queried is a search of all pairs)."""
+    n = 1500
+    position = rng.random((n, dim)) * (10.0 if dim == 2 else 4.0)
+    radius = rng.uniform(0.05, 0.1, n)
+    radius[7] = 0.5
+    margin = rng.uniform(0.12, 0.15, n)
+    cell_list = CellList(radius, dim)
+    pairs = cell_list_pairs_with_margin(cell_list, position, 0.01, margin)
+    np.testing.assert_array_equal(pairs, brute_force_pairs(position, radius + margin, 0.01))
+    assert cell_list.large.tolist() == [7]
+
+
 def cell_list_pairs_with_margin(cell_list, position, eps, margin):
     start, partners = cell_list.update(position, eps, margin)
     first = np.repeat(np.arange(position.shape[0]), np.diff(start))

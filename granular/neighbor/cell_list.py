@@ -5,8 +5,12 @@ import numpy as np
 
 from . import _kernels
 
-# A body counts as large (queried, not binned) when its radius exceeds this multiple of the
-# median radius: a polydisperse bed keeps the cell size of its typical grains.
+# A body counts as large (queried, not binned) when its reach (radius plus margin) exceeds
+# this multiple of the median reach: a polydisperse bed keeps the cell size of its typical
+# grains, and a bed whose margins all grow together (shaken: every body moves at the drive's
+# speed) stays binned in larger cells. (Against the median radius alone, the 3D preset's
+# shaken bed made 500-1000 of its 1001 bodies large, a search of all pairs: 12 ms a search
+# instead of 2.)
 LARGE_BODY_FACTOR = 2.0
 # The dense grid never holds more than this many cells per body (far-flung bodies would
 # otherwise make it huge); past that the cell size grows, which stays correct, only slower.
@@ -24,8 +28,6 @@ class CellList:
         self.radius = np.ascontiguousarray(radius, dtype=float)
         self.dim = dim
         n = self.radius.shape[0]
-        median = float(np.median(self.radius)) if n else 0.0
-        self.large_threshold = LARGE_BODY_FACTOR * median if median > 0 else np.inf
         self._classify(self.radius)
         self.pair_start = np.zeros(n + 1, np.int64)
         self.pair_j = np.empty(pair_capacity or max(16, 8 * n), np.int64)
@@ -37,8 +39,11 @@ class CellList:
         self.overflows = 0  # how often the pair buffer had to grow
 
     def _classify(self, reach_radius: np.ndarray) -> None:
-        """Bodies whose search radius exceeds the threshold are queried, not binned."""
-        self.is_small = reach_radius <= self.large_threshold
+        """Bodies whose search radius exceeds LARGE_BODY_FACTOR x the median one are
+        queried, not binned."""
+        median = float(np.median(reach_radius)) if reach_radius.shape[0] else 0.0
+        threshold = LARGE_BODY_FACTOR * median if median > 0 else np.inf
+        self.is_small = reach_radius <= threshold
         self.large = np.flatnonzero(~self.is_small).astype(np.int64)
         self.small_radius = float(reach_radius[self.is_small].max()) \
             if self.is_small.any() else 0.0
