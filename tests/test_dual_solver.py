@@ -192,7 +192,7 @@ def test_body_form_passes_match_the_column_passes():
     pair = np.empty((contacts, 2), np.int64)
     body = np.empty(36 * contacts)
     assert bk.body_layout(b["cols"], b["col_start"], b["block"], pair, body)
-    assert np.any(pair[:, 1] < 0) and np.any(pair[:, 1] >= 0)     # walls and sphere pairs
+    assert np.any(pair[:, 1] == pair[:, 0]) and np.any(pair[:, 1] != pair[:, 0])  # walls, pairs
     columns = (3, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start)
     rng = np.random.default_rng(3)
     gamma, x = rng.normal(size=qp.n_rows), rng.normal(size=qp.n_vars)

@@ -12,9 +12,9 @@ measure, the curvature test, the residual and momentum update).
 
 Body form (3D, three rows per contact): where every contact's columns are one or two bodies'
 six consecutive dofs (every 3D scene: a wall or fixed body has none), `body_layout` copies the
-(preconditioned) blocks into a fixed 3 x 12 layout with each side's first column (`pair`, -1
-for a contact with one body), and the operator passes loop over exactly two six-column
-groups with contiguous loads: A^T gamma 1.5-1.8x, A x 1.6-2.7x faster per contact than over
+(preconditioned) blocks into a fixed 3 x 12 layout with each side's first column (`pair`; a
+contact with one body has zeros for its second side, which names the first one's columns),
+and the operator passes loop over exactly two six-column groups with contiguous loads: A^T gamma 1.5-1.8x, A x 1.6-2.7x faster per contact than over
 twelve column indices on the captured 1000-sphere bed (docs/solvers.md). Elsewhere `pair` is
 empty (NO_BODIES) and the passes take the column-index loops.
 
@@ -82,9 +82,10 @@ NO_BODIES = (np.empty((0, 2), np.int64), np.empty(0))   # (pair, body): no body 
 @njit(cache=True, error_model="numpy")
 def body_layout(cols, col_start, block, pair, body):
     """The body form of 3-row blocks: pair[c] = the first column of each of the contact's one
-    or two six-dof groups (-1 for none), body[36 c + 3 k + i] = row i of the block's k-th
-    column (k = 6 s + m: group s, dof m; zeros where a side is absent). Returns False, with
-    pair and body unusable, where a contact's columns are not such groups."""
+    or two six-dof groups, body[36 c + 3 k + i] = row i of the block's k-th column (k = 6 s +
+    m: group s, dof m). A contact with one body has a second side of zeros on the first one's
+    columns (it adds nothing, and the passes need no branch). Returns False, with pair and
+    body unusable, where a contact's columns are not such groups."""
     for c in range(col_start.shape[0] - 1):
         c0 = col_start[c]
         width = col_start[c + 1] - c0
@@ -92,7 +93,7 @@ def body_layout(cols, col_start, block, pair, body):
             return False
         for side in range(2):
             if 6 * side >= width:
-                pair[c, side] = -1
+                pair[c, side] = pair[c, 0]
                 for k in range(18):
                     body[36 * c + 18 * side + k] = 0.0
                 continue
@@ -115,14 +116,12 @@ def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, l
             g0 = gamma[3 * c]
             g1 = gamma[3 * c + 1]
             g2 = gamma[3 * c + 2]
-            for side in range(2):
-                first = pair[c, side]
-                if first < 0:
-                    continue
-                p = 36 * c + 18 * side
-                for m in range(6):
-                    out[first + m] += body[p] * g0 + body[p + 1] * g1 + body[p + 2] * g2
-                    p += 3
+            a = pair[c, 0]
+            b = pair[c, 1]
+            for m in range(6):
+                p = 36 * c + 3 * m
+                out[a + m] += body[p] * g0 + body[p + 1] * g1 + body[p + 2] * g2
+                out[b + m] += body[p + 18] * g0 + body[p + 19] * g1 + body[p + 20] * g2
     elif rows == 3:
         for c in range(lo, hi):
             g0 = gamma[3 * c]
@@ -190,17 +189,15 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, bod
             y0 = -lower[3 * c]
             y1 = -lower[3 * c + 1]
             y2 = -lower[3 * c + 2]
-            for side in range(2):
-                first = pair[c, side]
-                if first < 0:
-                    continue
-                p = 36 * c + 18 * side
-                for m in range(6):
-                    xm = x[first + m]
-                    y0 += body[p] * xm
-                    y1 += body[p + 1] * xm
-                    y2 += body[p + 2] * xm
-                    p += 3
+            a = pair[c, 0]
+            b = pair[c, 1]
+            for m in range(6):
+                p = 36 * c + 3 * m
+                xa = x[a + m]
+                xb = x[b + m]
+                y0 += body[p] * xa + body[p + 18] * xb
+                y1 += body[p + 1] * xa + body[p + 19] * xb
+                y2 += body[p + 2] * xa + body[p + 20] * xb
             g[3 * c] = y0
             g[3 * c + 1] = y1
             g[3 * c + 2] = y2
