@@ -178,22 +178,24 @@ def test_block_form_matches_csc_and_clarabel(dim, mixed):
     assert contact_residuals(qp, pre.x, pre.impulse)["relative"] < 1e-8
 
 
-def test_body_form_passes_match_the_column_passes():
-    """The 3D blocks in the body form (two six-dof groups per contact) give A^T gamma - q and
-    A x - l as the column-index passes and the CSC do; a layout whose columns are not whole
-    bodies (2D's three dofs, or a group out of order) is refused, so those keep the column
-    passes."""
+@pytest.mark.parametrize("dim, dof", [(2, 3), (3, 6)])
+def test_body_form_passes_match_the_column_passes(dim, dof):
+    """The blocks in the body form (two groups of a body's dofs per contact) give A^T gamma - q
+    and A x - l as the column-index passes and the CSC do; a layout whose columns are not
+    whole bodies (a group out of order, or 3D's twelve columns read as 2D's groups of three)
+    is refused, so those keep the column passes."""
     from granular.qp import _dual_block_kernels as bk
     from granular.qp._dual_kernels import times_minus, transpose_times_minus
     from granular.qp.blocks import ContactBlocks
-    qp, warm_x, _, _ = captured_qp(3, cone="exact", n=120)
+    qp, warm_x, _, _ = captured_qp(dim, cone="exact", n=120)
+    rows = dim
     contacts = qp.row_start.shape[0] - 1
     b = ContactBlocks().gather(qp, True, np.ascontiguousarray(qp.mu[:contacts]))
     pair = np.empty((contacts, 2), np.int64)
-    body = np.empty(36 * contacts)
-    assert bk.body_layout(b["cols"], b["col_start"], b["block"], pair, body)
+    body = np.empty(2 * dof * rows * contacts)
+    assert bk.body_layout(rows, dof, b["cols"], b["col_start"], b["block"], pair, body)
     assert np.any(pair[:, 1] == pair[:, 0]) and np.any(pair[:, 1] != pair[:, 0])  # walls, pairs
-    columns = (3, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start)
+    columns = (rows, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start)
     rng = np.random.default_rng(3)
     gamma, x = rng.normal(size=qp.n_rows), rng.normal(size=qp.n_vars)
     results = []
@@ -211,12 +213,24 @@ def test_body_form_passes_match_the_column_passes():
     shuffled = b["cols"].copy()
     shuffled[b["col_start"][5] + 1], shuffled[b["col_start"][5] + 2] = \
         shuffled[b["col_start"][5] + 2], shuffled[b["col_start"][5] + 1]
-    assert not bk.body_layout(shuffled, b["col_start"], b["block"], pair, body)
-    qp2, _, _, _ = captured_qp(2, cone="exact", n=60)
-    c2 = qp2.row_start.shape[0] - 1
-    b2 = ContactBlocks().gather(qp2, True, np.ascontiguousarray(qp2.mu[:c2]))
-    assert not bk.body_layout(b2["cols"], b2["col_start"], b2["block"],
-                              np.empty((c2, 2), np.int64), np.empty(36 * c2))
+    assert not bk.body_layout(rows, dof, shuffled, b["col_start"], b["block"], pair, body)
+    if dim == 3:
+        assert not bk.body_layout(2, 3, b["cols"], b["col_start"], b["block"], pair, body)
+
+
+def test_polyhedral_rows_on_blocks_are_the_csc_iteration():
+    """2D polyhedral rows (two facets of eq. 16 per contact) go through the block passes with
+    each row projected on >= 0 and no scaling: the CSC path's iterates (same count, same x)
+    and its residual measure, on the quickstart-like settling pile."""
+    qp, warm_x, warm_impulse, _ = captured_qp(2, n=120)
+    assert qp.cone == "polyhedral" and np.diff(qp.row_start).max() == 2
+    csc = DualSolver(tolerance=1e-8, blocks=False).solve(qp, warm_x, warm_impulse)
+    blocks = DualSolver(tolerance=1e-8).solve(qp, warm_x, warm_impulse)
+    assert csc.solved and blocks.solved and blocks.iterations == csc.iterations > 10
+    assert np.abs(blocks.x - csc.x).max() < 1e-10 * np.abs(csc.x).max()
+    assert blocks.residual == pytest.approx(
+        contact_residuals(qp, blocks.x, blocks.impulse)["relative"], rel=1e-6)
+    assert blocks.impulse.min() >= 0.0
 
 
 @pytest.mark.parametrize("dim", [2, 3])

@@ -45,6 +45,7 @@ from ._dual_kernels import _copy
 from ._gauss_seidel_kernels import _block_times3
 
 MIXED = 0      # `rows` when contacts differ in their number of rows (1, 2 or 3)
+ORTHANT = -1.0     # a contact's mu when its rows are polyhedral facets (eq. 16), not a cone
 
 
 _PASSES = []              # the Python functions of the passes, for their parallel twins
@@ -80,30 +81,33 @@ NO_BODIES = (np.empty((0, 2), np.int64), np.empty(0))   # (pair, body): no body 
 
 
 @njit(cache=True, error_model="numpy")
-def body_layout(cols, col_start, block, pair, body):
-    """The body form of 3-row blocks: pair[c] = the first column of each of the contact's one
-    or two six-dof groups, body[36 c + 3 k + i] = row i of the block's k-th column (k = 6 s +
-    m: group s, dof m). A contact with one body has a second side of zeros on the first one's
-    columns (it adds nothing, and the passes need no branch). Returns False, with pair and
-    body unusable, where a contact's columns are not such groups."""
+def body_layout(rows, dof, cols, col_start, block, pair, body):
+    """The body form of `rows`-row blocks over bodies of `dof` dofs (3D: 3 rows, 6 dofs; 2D:
+    2 and 3): pair[c] = the first column of each of the contact's one or two dof groups,
+    body[2 dof rows c + rows k + i] = row i of the block's k-th column (k = dof s + m: group
+    s, dof m). A contact with one body has a second side of zeros on the first one's columns
+    (it adds nothing, and the passes need no branch). Returns False, with pair and body
+    unusable, where a contact's columns are not such groups."""
+    side_size = dof * rows
     for c in range(col_start.shape[0] - 1):
         c0 = col_start[c]
         width = col_start[c + 1] - c0
-        if width != 6 and width != 12:
+        if width != dof and width != 2 * dof:
             return False
         for side in range(2):
-            if 6 * side >= width:
+            at = (2 * c + side) * side_size
+            if dof * side >= width:
                 pair[c, side] = pair[c, 0]
-                for k in range(18):
-                    body[36 * c + 18 * side + k] = 0.0
+                for k in range(side_size):
+                    body[at + k] = 0.0
                 continue
-            first = cols[c0 + 6 * side]
-            for m in range(6):
-                if cols[c0 + 6 * side + m] != first + m:
+            first = cols[c0 + dof * side]
+            for m in range(dof):
+                if cols[c0 + dof * side + m] != first + m:
                     return False
             pair[c, side] = first
-            for k in range(18):
-                body[36 * c + 18 * side + k] = block[3 * (c0 + 6 * side) + k]
+            for k in range(side_size):
+                body[at + k] = block[rows * (c0 + dof * side) + k]
     return True
 
 
@@ -111,7 +115,7 @@ def body_layout(cols, col_start, block, pair, body):
 def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, lo, hi, gamma,
              out):
     """out[cols_c] += B_c^T gamma_c for the contacts lo..hi-1."""
-    if pair.shape[0] > 0:
+    if pair.shape[0] > 0 and rows == 3:
         for c in range(lo, hi):
             g0 = gamma[3 * c]
             g1 = gamma[3 * c + 1]
@@ -122,6 +126,16 @@ def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, l
                 p = 36 * c + 3 * m
                 out[a + m] += body[p] * g0 + body[p + 1] * g1 + body[p + 2] * g2
                 out[b + m] += body[p + 18] * g0 + body[p + 19] * g1 + body[p + 20] * g2
+    elif pair.shape[0] > 0:        # 2D: two rows, three dofs a side
+        for c in range(lo, hi):
+            g0 = gamma[2 * c]
+            g1 = gamma[2 * c + 1]
+            a = pair[c, 0]
+            b = pair[c, 1]
+            for m in range(3):
+                p = 12 * c + 2 * m
+                out[a + m] += body[p] * g0 + body[p + 1] * g1
+                out[b + m] += body[p + 6] * g0 + body[p + 7] * g1
     elif rows == 3:
         for c in range(lo, hi):
             g0 = gamma[3 * c]
@@ -184,7 +198,7 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, bod
     """g = B x - l: per contact, its columns of x gathered through its block (the branch on
     `rows` outside the loops: inside them the loop ran 4x slower within apgd)."""
     n_contacts = row_start.shape[0] - 1
-    if pair.shape[0] > 0:
+    if pair.shape[0] > 0 and rows == 3:
         for c in prange(n_contacts):
             y0 = -lower[3 * c]
             y1 = -lower[3 * c + 1]
@@ -201,6 +215,20 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, bod
             g[3 * c] = y0
             g[3 * c + 1] = y1
             g[3 * c + 2] = y2
+    elif pair.shape[0] > 0:        # 2D
+        for c in prange(n_contacts):
+            y0 = -lower[2 * c]
+            y1 = -lower[2 * c + 1]
+            a = pair[c, 0]
+            b = pair[c, 1]
+            for m in range(3):
+                p = 12 * c + 2 * m
+                xa = x[a + m]
+                xb = x[b + m]
+                y0 += body[p] * xa + body[p + 6] * xb
+                y1 += body[p + 1] * xa + body[p + 7] * xb
+            g[2 * c] = y0
+            g[2 * c + 1] = y1
     elif rows == 3:
         for c in prange(n_contacts):
             c0 = col_start[c]
@@ -279,7 +307,10 @@ def power_lipschitz(rows, block, cols, block_start, col_start, row_start, pair, 
 @njit(cache=True, inline="always", error_model="numpy")
 def _project(n, t1, t2, nr, mu):
     """Euclidean projection of (n, t1, t2) on {|t| <= mu n} (nr rows: 1 = the half line
-    n >= 0, 2 = the 2D cone with t2 = 0); inside points need no square root."""
+    n >= 0, 2 = the 2D cone with t2 = 0); inside points need no square root. mu = ORTHANT:
+    the contact's rows are polyhedral facets (eq. 16), each projected on n >= 0."""
+    if mu == ORTHANT:
+        return max(n, 0.0), max(t1, 0.0), max(t2, 0.0)
     if nr == 1 or mu <= 0.0:
         return (n if n > 0.0 else 0.0), 0.0, 0.0
     tt = t1 * t1 + t2 * t2
@@ -322,7 +353,8 @@ def _project_all(gamma, row_start, mu):
 def _residual_term(y, g_scaled, r0, nr, mu, scale, inverse, omega):
     """|(gamma - P_K(gamma - omega g))_c|^2 of one contact (rows r0..r0+nr-1, friction mu)
     in the original variables gamma = scale * y, g = inverse * g_scaled (scale = D,
-    inverse = 1 / D of the preconditioned iteration; both 1 without it)."""
+    inverse = 1 / D of the preconditioned iteration; both 1 without it); polyhedral rows
+    (mu = ORTHANT): the largest row's square."""
     a, b, d = _get(y, r0, nr)
     sa, sb, sd = _get(scale, r0, nr)
     a, b, d = a * sa, b * sb, d * sd
@@ -330,6 +362,8 @@ def _residual_term(y, g_scaled, r0, nr, mu, scale, inverse, omega):
     ia, ib, id_ = _get(inverse, r0, nr)
     pa, pb, pd = _project(a - omega * ga * ia, b - omega * gb * ib, d - omega * gd * id_, nr,
                           mu)
+    if mu == ORTHANT:     # per row, as the CSC path's polyhedral measure
+        return max((a - pa) ** 2, (b - pb) ** 2, (d - pd) ** 2)
     return (a - pa) ** 2 + (b - pb) ** 2 + (d - pd) ** 2
 
 
@@ -343,6 +377,10 @@ def _residual(rows, y, g_scaled, row_start, mu, scale, inverse, omega):
     if rows == 3:
         for c in prange(row_start.shape[0] - 1):
             worst = max(worst, _residual_term(y, g_scaled, 3 * c, 3, mu[c], scale, inverse,
+                                              omega))
+    elif rows == 2:
+        for c in prange(row_start.shape[0] - 1):
+            worst = max(worst, _residual_term(y, g_scaled, 2 * c, 2, mu[c], scale, inverse,
                                               omega))
     else:
         for c in prange(row_start.shape[0] - 1):
@@ -407,6 +445,9 @@ def _step(rows, y, g_y, step, row_start, mu, candidate):
     if rows == 3:
         for c in prange(row_start.shape[0] - 1):
             quadratic += _step_term(y, g_y, step, 3 * c, 3, mu[c], candidate)
+    elif rows == 2:
+        for c in prange(row_start.shape[0] - 1):
+            quadratic += _step_term(y, g_y, step, 2 * c, 2, mu[c], candidate)
     else:
         for c in prange(row_start.shape[0] - 1):
             r0 = row_start[c]

@@ -14,7 +14,9 @@ impulses of eq. 18). A A^T is never formed. Two forms:
   D_c = diag(d_n, d_t, d_t) = W_c^(-1/2) for spheres (W_c = B_c B_c^T): APGD then runs on
   y = D^-1 gamma in the Coulomb cone of mu' = mu d_n / d_t, a block-Jacobi preconditioner that
   keeps the cone a cone.
-* polyhedral rows (eq. 16, rolling facets): A in CSC (_dual_kernels.py).
+* polyhedral rows (eq. 16) of at most three facets per contact (2D's two): the same blocks,
+  each row projected on >= 0 (mu = ORTHANT in the kernels), unscaled, so the iterates are the
+  CSC path's; more facets (3D polyhedral, rolling facets): A in CSC (_dual_kernels.py).
 
 Stopping rule (both forms): the natural-map residual of the original variables
 max_c |(gamma - P_K(gamma - omega g))_c| / omega  (velocity units, omega = 1 / max_i
@@ -60,7 +62,7 @@ class DualSettings:
     max_iterations: int = 5000
     retry_factor: int = 5
     power_iterations: int = 8    # for the first Lipschitz estimate (later solves reuse theirs)
-    blocks: bool = True          # exact cone: per-contact dense blocks instead of the CSC
+    blocks: bool = True          # per-contact dense blocks instead of the CSC (module doc)
     precondition: bool = True    # blocks: the cone-keeping block-diagonal scaling
     threads: int = 1             # blocks: > 1 runs the prange kernels on that many threads
 
@@ -157,16 +159,17 @@ def _reference_velocity(qp, work=None) -> float:
 
 
 def with_body_form(ops, blocks: ContactBlocks):
-    """The block passes' operands with the body form of their (scaled) 3-row blocks in
-    buffers of `blocks`, where every contact's columns are whole bodies
-    (_dual_block_kernels.body_layout); else ops unchanged (the column-index passes)."""
+    """The block passes' operands with the body form of their (scaled) blocks in buffers of
+    `blocks`, where every contact has 3 rows on bodies of 6 dofs (3D) or 2 rows on bodies of
+    3 (2D) (_dual_block_kernels.body_layout); else ops unchanged (the column-index passes)."""
     rows, block, cols, block_start, col_start, row_start = ops[:6]
-    if rows != 3:
+    dof = {3: 6, 2: 3}.get(rows)
+    if dof is None:
         return ops
     contacts = row_start.shape[0] - 1
     pair = blocks.array("pair", 2 * contacts, np.int64).reshape(contacts, 2)
-    body = blocks.array("body", 36 * contacts)
-    if not block_kernels.body_layout(cols, col_start, block, pair, body):
+    body = blocks.array("body", 2 * dof * rows * contacts)
+    if not block_kernels.body_layout(rows, dof, cols, col_start, block, pair, body):
         return ops
     return (*ops[:6], pair, body)
 
@@ -210,7 +213,14 @@ class DualSolver:
         kernels.project(gamma, gamma, qp.row_start, mu, exact)
         w = self._workspace.get(qp.n_rows, qp.n_vars)
         if exact and self.settings.blocks:
-            return self._solve_blocks(qp, mu, gamma, w)
+            return self._solve_blocks(qp, mu, gamma, w, self.settings.precondition)
+        if self.settings.blocks and np.diff(qp.row_start).max(initial=0) <= 3:
+            # polyhedral rows of at most three facets per contact (2D's two): the block
+            # passes with each row kept >= 0, unscaled (the CSC iteration's iterates; a row
+            # scaling of the polyhedral rows failed the 1000:1 mass-ratio bed: docs/solvers.md,
+            # "2D polyhedral rows on the blocks")
+            orthant = np.full(mu.shape[0], block_kernels.ORTHANT)
+            return self._solve_blocks(qp, orthant, gamma, w, False)
         return self._solve_csc(qp, exact, mu, gamma, w)
 
     def _attempts(self, form, run, estimate):
@@ -259,10 +269,10 @@ class DualSolver:
         return (w["x"], w["x_old"], w["x_y"], w["g"], w["g_old"], w["g_y"], w["gamma_old"],
                 w["y"], w["candidate"], w["x_c"], w["g_c"], w["best"], w["work"])
 
-    def _solve_blocks(self, qp, mu, gamma, w):
-        """The exact cone on the contacts' dense blocks (_dual_block_kernels.py);
-        preconditioned (the default): APGD on y = D^-1 gamma with each block's rows scaled
-        by D_c and the cone widened to mu'. Same stopping rule as the CSC path."""
+    def _solve_blocks(self, qp, mu, gamma, w, precondition):
+        """The exact cone (or, mu = ORTHANT, polyhedral rows) on the contacts' dense blocks
+        (_dual_block_kernels.py); preconditioned: APGD on y = D^-1 gamma with each block's
+        rows scaled by D_c and the cone widened to mu'. Same stopping rule as the CSC path."""
         s = self.settings
         b = self._blocks.gather(qp, True, mu)
         sizes = np.diff(qp.row_start)
@@ -272,20 +282,22 @@ class DualSolver:
         threads = s.threads if sizes.shape[0] >= PARALLEL_MIN_CONTACTS else 1
         kernels_ = block_kernels.kernels(threads)
         partial = self._blocks.array("partial", threads * qp.n_vars).reshape(threads, qp.n_vars)
+        solve = (qp, mu, gamma, w, b, ops, kernels_, partial, precondition)
         if threads == 1:    # the serial kernels: numba's threads stay as they are, unstarted
-            return self._solve_blocks_on(qp, mu, gamma, w, b, ops, kernels_, partial)
+            return self._solve_blocks_on(*solve)
         with numba_threads(threads):
-            return self._solve_blocks_on(qp, mu, gamma, w, b, ops, kernels_, partial)
+            return self._solve_blocks_on(*solve)
 
-    def _solve_blocks_on(self, qp, mu, gamma, w, b, ops, kernels_, partial):
+    def _solve_blocks_on(self, qp, mu, gamma, w, b, ops, kernels_, partial, precondition):
         s = self.settings
+        cone = not np.any(mu == block_kernels.ORTHANT)
         omega = residual_scale_omega(qp, w["work"])
         v_ref = _reference_velocity(qp, w["work"])
         kernels_.transpose_times_minus(*ops, gamma, qp.q, w["x"], partial)
         scale_warm_start(qp, gamma, w["x"])
         scale = self._blocks.array("scale", qp.n_rows)
         inverse = self._blocks.array("inverse", qp.n_rows)
-        if s.precondition:
+        if precondition:
             lower = self._blocks.array("lower", qp.n_rows)
             cone_mu = self._blocks.array("mu", mu.shape[0])
             block_kernels.cone_scaling(b["w"], b["w_start"], qp.row_start, mu, scale, cone_mu)
@@ -296,7 +308,7 @@ class DualSolver:
         else:
             scale[:] = 1.0
             inverse[:] = 1.0
-            lower, cone_mu, form = qp.lower, mu, "blocks"
+            lower, cone_mu, form = qp.lower, mu, ("blocks" if cone else "blocks, polyhedral")
         ops = with_body_form(ops, self._blocks)
 
         def estimate():
@@ -312,7 +324,7 @@ class DualSolver:
         iterations, residual, converged = self._attempts(form, run, estimate)
         gamma *= scale
         w["g"] *= inverse             # the contact velocities A x - l of the answer
-        violation = kernels.cone_violation(w["g"], qp.row_start, mu, True)
+        violation = kernels.cone_violation(w["g"], qp.row_start, mu, cone)
         relative = residual / v_ref
         detail = f"relative residual {relative:.2e} > {s.tolerance:.0e}"
         return self._result(w["x"], gamma, iterations, converged, relative, violation, detail)
