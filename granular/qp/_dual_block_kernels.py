@@ -196,7 +196,9 @@ def _transpose_times_minus(rows, block, cols, block_start, col_start, row_start,
 def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, body, x, lower,
                  g):
     """g = B x - l: per contact, its columns of x gathered through its block (the branch on
-    `rows` outside the loops: inside them the loop ran 4x slower within apgd)."""
+    `rows` outside the loops: inside them the loop ran 4x slower within apgd; the body
+    form's 3D and 2D loops are written apart for the same reason: one loop over `dof` and
+    `rows` made the 2D gather 2.6x slower, 8.8 -> 23 ns per contact)."""
     n_contacts = row_start.shape[0] - 1
     if pair.shape[0] > 0 and rows == 3:
         for c in prange(n_contacts):
@@ -349,7 +351,7 @@ def _project_all(gamma, row_start, mu):
         _set(gamma, r0, nr, a, b, d)
 
 
-@_pass
+@njit(cache=True, inline="always", error_model="numpy")
 def _residual_term(y, g_scaled, r0, nr, mu, scale, inverse, omega):
     """|(gamma - P_K(gamma - omega g))_c|^2 of one contact (rows r0..r0+nr-1, friction mu)
     in the original variables gamma = scale * y, g = inverse * g_scaled (scale = D,
