@@ -7,8 +7,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import bench, config, driver, paper, peers, postprocess_cli
+from . import bench, config, driver, peers, postprocess_cli
 from .errors import UserError
+from .paper import cli as paper
 from .parallel import sweep
 from .parallel.run import launched_rank
 

@@ -202,7 +202,7 @@ def test_full_tables_ratio_k7_over_k0(full_size):
 
 # ---- CLI --------------------------------------------------------------------------------------
 def _paper_cli(*argv):
-    from granular.paper import register
+    from granular.paper.cli import register
     parser = argparse.ArgumentParser()
     register(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(["paper", *argv])

@@ -5,4 +5,3 @@ from .planar import (PlanarBody, PlanarSimulation, PlanarSystem, Plane, QPSolver
 
 __all__ = ["PlanarBody", "PlanarSimulation", "PlanarSystem", "Plane", "QPSolverError", "bar",
            "point_mass"]
-from .cli import register  # noqa: E402  (`granular paper ...`, wired in granular/cli.py)
