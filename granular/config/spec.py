@@ -158,7 +158,7 @@ SOLVER = Section("solver", "The QP solver of eq. (16) (docs/solvers.md). Each so
           choices=("auto", "gauss_seidel", "dual", "osqp", "clarabel", "interior_point")),
     Field("tolerance", "float|null", "null: the solver's default. gauss_seidel: largest "
           "contact-velocity change of the last sweep over the step's load speed (1e-2); dual: "
-          "relative natural-map residual (1e-6); osqp: eps_abs = eps_rel (1e-6); clarabel: "
+          "relative natural-map residual (1e-5); osqp: eps_abs = eps_rel (1e-6); clarabel: "
           "gap and feasibility (1e-8); interior_point: relative natural-map residual (1e-6)",
           None, minimum=0, exclusive_minimum=True),
     Field("max_iterations", "int|null", "null: the solver's default. A step short of the "

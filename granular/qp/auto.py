@@ -5,10 +5,11 @@ by side (docs/solvers.md, "Choosing a solver" and "What accuracy costs on the sh
 * polyhedral cone (eq. 16), 2D or 3D: the dual solver (APGD) at relative tolerance 1e-5
   unless the config sets one, a decade inside the flat part of the work-precision study
   (docs/solvers.md, "Work-precision": at fixed h, 1e-4, 1e-6 and 1e-8 give the same
-  observables to 2-3 digits, 1e-2 is visibly worse). Its own 1e-6 asked a 2D bed under a
-  1000x heavier disk for contact velocities to 1e-8 m/s, which APGD did not reach in 30000
-  iterations (Clarabel's own answer reads 1.3e-5 on that measure, OSQP's 2.0e-6); at 1e-4
-  the disks at rest keep 6.4e-6 m/s ("Choosing a solver"). On settled
+  observables to 2-3 digits, 1e-2 is visibly worse); since 2026-12-18 also the dual solver's
+  own default. Its former 1e-6 asked a 2D bed under a 1000x heavier disk for contact
+  velocities to 1e-8 m/s, which APGD did not reach in 30000 iterations (Clarabel's own
+  answer reads 1.3e-5 on that measure, OSQP's 2.0e-6); at 1e-4 the disks at rest keep
+  6.4e-6 m/s ("Choosing a solver"). On settled
   piles of 200 and 1000 bodies it took 0.3 / 1.2 ms a step in 2D (OSQP 6.1 / 31.8 ms,
   Gauss-Seidel 0.8 / 13.9 ms) and 15.5 / 175 ms in 3D (OSQP 56 / 763 ms, Gauss-Seidel
   21 / 180 ms: the eight nearly parallel facet rows of a contact make its local solve

@@ -58,7 +58,10 @@ PARALLEL_MIN_CONTACTS = 20000
 
 @dataclass
 class DualSettings:
-    tolerance: float = 1e-6      # relative natural-map residual (see the module docstring)
+    # relative natural-map residual (module docstring); 1e-5, not 1e-6: at 1e-6 (1e-8 m/s)
+    # APGD did not reach a 2D bed under a 1000x heavier disk in 30000 iterations, below what
+    # Clarabel and OSQP deliver there (docs/solvers.md, "Choosing a solver")
+    tolerance: float = 1e-5
     max_iterations: int = 5000
     retry_factor: int = 5
     power_iterations: int = 8    # for the first Lipschitz estimate (later solves reuse theirs)
