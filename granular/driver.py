@@ -347,7 +347,8 @@ def resume(run_directory: Path, quiet: bool = False, overrides=(), comm=None) ->
         model, state = scene_from_checkpoint(config, checkpoint)
         sim = make_simulation(config, model, state, comm)
         sim.restore_warm_start(checkpoint["warm_keys"], checkpoint["warm_row_start"],
-                               checkpoint["warm_impulse"], steps_done)
+                               checkpoint["warm_impulse"], steps_done,
+                               checkpoint.get("warm_normal"))
         _advance(config, out, sim, identity, resume=checkpoint, quiet=quiet, comm=comm)
         if not quiet and root:
             print(f"granular: {_summary(out, sim, steps_done, started)}", file=sys.stderr)

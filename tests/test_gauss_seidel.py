@@ -273,6 +273,87 @@ def test_tangent_basis_stays_put_near_axes():
             assert np.all(np.abs(first - first[0]) < 1e-5)
 
 
+def test_warm_start_turns_friction_into_the_new_tangent_basis():
+    """A normal that crosses the 45-degree surface where tangent_basis changes (x and y
+    components swap as the largest) gets a basis turned by ~118 degrees here: the carried
+    tangential impulses must be turned with it, so the friction impulse stays the world
+    vector it was (less its part along the new normal); unturned it points that far off.
+    Contacts whose normal did not move keep their impulses exactly."""
+    from granular.qp._kernels import tangent_basis
+    from granular.qp.assembly import warm_start_impulses
+    old = np.array([[0.60, 0.61, 0.52], [0.0, 0.0, 1.0]])
+    new = np.array([[0.61, 0.60, 0.52], [0.0, 0.0, 1.0]])
+    old /= np.linalg.norm(old, axis=1)[:, None]
+    new /= np.linalg.norm(new, axis=1)[:, None]
+    row_start = np.array([0, 3, 6])
+    impulse = np.array([2.0, 0.3, -0.7, 1.0, 0.2, 0.1])
+    index = np.array([0, 1])
+
+    def friction(normals, c, rows):
+        _, t1, t2 = (np.array(t) for t in tangent_basis(normals, c))
+        return rows[1] * t1 + rows[2] * t2
+
+    turned = warm_start_impulses(index, row_start, impulse, row_start, old, new, exact=True)
+    carried = friction(old, 0, impulse[:3])
+    expected = carried - (carried @ new[0]) * new[0]
+    np.testing.assert_allclose(friction(new, 0, turned[:3]), expected, atol=1e-12)
+    assert turned[0] == impulse[0]
+    np.testing.assert_array_equal(turned[3:], impulse[3:])
+    unturned = warm_start_impulses(index, row_start, impulse, row_start)
+    assert np.linalg.norm(friction(new, 0, unturned[:3]) - expected) > 0.5 * np.linalg.norm(
+        expected)
+    # polyhedral rows (eq. 16, m = 8 facets d_k at 2 pi k / m): the multipliers move to the
+    # facets nearest their old directions: normal impulse kept, friction within pi / m
+    m = 8
+    angles = 2 * np.pi * np.arange(m) / m
+
+    def facet_friction(normals, c, beta):
+        _, t1, t2 = (np.array(t) for t in tangent_basis(normals, c))
+        return beta @ (np.cos(angles)[:, None] * t1 + np.sin(angles)[:, None] * t2)
+
+    beta = np.array([0.0, 0.5, 2.0, 0.3, 0.0, 0.0, 0.1, 0.0])
+    facets = np.concatenate([beta, 0.5 * beta])
+    facet_start = np.array([0, m, 2 * m])
+    turned = warm_start_impulses(index, facet_start, facets, facet_start, old, new)
+    assert turned[:m].sum() == pytest.approx(beta.sum())
+    carried = facet_friction(old, 0, beta)
+    now = facet_friction(new, 0, turned[:m])
+    cosine = now @ carried / (np.linalg.norm(now) * np.linalg.norm(carried))
+    assert cosine > np.cos(np.pi / m) - 1e-3
+    np.testing.assert_array_equal(turned[m:], facets[m:])
+    unturned = facet_friction(new, 0, warm_start_impulses(index, facet_start, facets,
+                                                          facet_start)[:m])
+    assert unturned @ carried < 0.0      # ~118 degrees off
+
+
+def test_warm_start_at_rest_is_never_worse_than_a_cold_start():
+    """A 3D pile settling on the exact cone: from its tenth step on, the impulses the stepper
+    carries over start every solve nearer the answer (relative natural-map residual) than
+    zeros do. Before the warm start turned friction into the new tangent basis, 2 of these
+    30 steps started worse than cold (contacts near 45 degrees, whose basis flips)."""
+    from granular.qp import _dual_kernels
+    from granular.qp.dual_solver import DualSolver
+    from granular.scene import settled_pile
+
+    starts = []
+
+    class Probe(DualSolver):
+        def solve(self, qp, warm_x, warm_impulse):
+            gamma = np.array(warm_impulse, float)
+            x = np.empty(qp.n_vars)
+            _dual_kernels.transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma,
+                                                qp.q, x)
+            starts.append((contact_residuals(qp, x, gamma)["relative"],
+                           contact_residuals(qp, -qp.q, np.zeros(qp.n_rows))["relative"]))
+            return super().solve(qp, warm_x, warm_impulse)
+
+    model, state = settled_pile(3, 200, friction=0.5).build()
+    sim = Simulation(model, state, step_size=1e-2, solver=Probe(tolerance=1e-3), cone="exact")
+    sim.run(40)
+    warm, cold = np.array(starts[10:]).T
+    assert np.all(warm < cold), f"warm {warm[warm >= cold]} vs cold {cold[warm >= cold]}"
+
+
 def test_scaled_warm_start_minimises_the_dual_objective():
     """scale_warm_start picks s >= 0 minimising 1/2 |s A^T gamma - q|^2 - s l.gamma: no
     other multiple does better, and doubled (stale) impulses come back to the original."""

@@ -316,8 +316,9 @@ SHAKEN_BED_SETTLE = 0.3            # [s] at rest before the drive starts
 SHAKEN_BED_SHAKE = 0.25            # [s] of driving before the "shaken" capture (3.75 shakes:
                                    # the box at its lowest, pushing the bed up hardest)
 BED_PHASES = ("resting", "shaken")
-SHAKEN_BED_VERSION = 2              # in the cache file name: bump when the scene or the
-                                   # warm start changes (2: the 3D tangent basis of 8e824e0)
+SHAKEN_BED_VERSION = 3              # in the cache file name: bump when the scene or the
+                                   # warm start changes (2: the 3D tangent basis of 8e824e0;
+                                   # 3: the warm start's normals, qp/_kernels.turn_tangential)
 
 
 def shaken_bed_simulation(n: int = 1000, solver="dual", tolerance: float | None = None,
@@ -347,6 +348,7 @@ class BedCapture:
     warm_keys: np.ndarray
     warm_row_start: np.ndarray
     warm_impulse: np.ndarray
+    warm_normal: np.ndarray  # the warm-start contacts' normals (Simulation.warm_start_data)
     tiles: int = 1           # k x k copies of the n-sphere bed (tile_capture)
 
     @property
@@ -363,7 +365,7 @@ class BedCapture:
                                     self.tiles, shaken=self.phase != "resting")
         sim.state = self.state.copy()
         sim.restore_warm_start(self.warm_keys, self.warm_row_start, self.warm_impulse,
-                               self.step_count)
+                               self.step_count, self.warm_normal)
         return sim
 
     def problem(self):
@@ -395,7 +397,8 @@ class _RecordingSolver:
 def _capture(sim, n, seed, phase) -> BedCapture:
     data = sim.warm_start_data()
     return BedCapture(n, seed, phase, sim.step_count, sim.state.copy(), data["keys"].copy(),
-                      data["row_start"].copy(), data["impulse"].copy())
+                      data["row_start"].copy(), data["impulse"].copy(),
+                      data["normal"].copy())
 
 
 BED_WALLS = 5   # the open box: x low, x high, y low, y high, floor (Scene.add_box's order)
@@ -416,7 +419,7 @@ def tile_capture(capture: BedCapture, tiles: int) -> BedCapture:
     stride_old, stride_new = base + BED_WALLS, count + BED_WALLS
     a, rest = np.divmod(capture.warm_keys, stride_old)
     blocks = np.split(capture.warm_impulse, capture.warm_row_start[1:-1])
-    keys, impulses = [], []
+    keys, impulses, normals = [], [], []
     states = []
     for i in range(tiles):
         for j in range(tiles):
@@ -428,6 +431,7 @@ def tile_capture(capture: BedCapture, tiles: int) -> BedCapture:
             other = np.where(rest < base, rest + shift, count + wall)
             keys.append(((a + shift) * stride_new + other)[keep])
             impulses.extend(b for b, k in zip(blocks, keep) if k)
+            normals.append(capture.warm_normal[keep])
             moved = capture.state.copy()
             moved.position[:, 0] += i * width
             moved.position[:, 1] += j * width
@@ -441,7 +445,8 @@ def tile_capture(capture: BedCapture, tiles: int) -> BedCapture:
                                          "angular_velocity")))
     return BedCapture(capture.n, capture.seed, capture.phase, capture.step_count, state,
                       keys[order], np.concatenate([[0], np.cumsum(sizes)]),
-                      np.concatenate(impulses) if impulses else np.zeros(0), tiles)
+                      np.concatenate(impulses) if impulses else np.zeros(0),
+                      np.concatenate(normals)[order], tiles)
 
 
 def capture_shaken_bed(n: int = 1000, solver: str = "dual", tolerance: float = 1e-3,
@@ -492,7 +497,8 @@ def _write_capture(path: Path, captures: dict, made_by: str) -> None:
             n=c.n, seed=c.seed, step_count=c.step_count, time=s.time, position=s.position,
             orientation=s.orientation, velocity=s.velocity,
             angular_velocity=s.angular_velocity, warm_keys=c.warm_keys,
-            warm_row_start=c.warm_row_start, warm_impulse=c.warm_impulse).items()})
+            warm_row_start=c.warm_row_start, warm_impulse=c.warm_impulse,
+            warm_normal=c.warm_normal).items()})
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez(tmp, **arrays)
     tmp.replace(path)
@@ -506,7 +512,8 @@ def _read_capture(path: Path) -> dict[str, BedCapture]:
             int(get(phase, "n")), int(get(phase, "seed")), phase, int(get(phase, "step_count")),
             State(float(get(phase, "time")), get(phase, "position"), get(phase, "orientation"),
                   get(phase, "velocity"), get(phase, "angular_velocity")),
-            get(phase, "warm_keys"), get(phase, "warm_row_start"), get(phase, "warm_impulse"))
+            get(phase, "warm_keys"), get(phase, "warm_row_start"), get(phase, "warm_impulse"),
+            get(phase, "warm_normal"))
             for phase in BED_PHASES}
 
 

@@ -13,7 +13,7 @@ from ..effects.coulomb import CoulombFixedPoint
 from ..model import SPEED_LIMIT
 from ..neighbor import CellList
 from ..qp import QPAssembler, OSQPSolver
-from ..qp.assembly import sliding_facets, warm_start_impulses
+from ..qp.assembly import sliding_facets
 from ..qp.solver import Solver, SolveStatus
 from . import _kernels
 from .settings import StepSettings
@@ -28,6 +28,17 @@ RECHECK_OVERLAP = 1e-3
 
 class SimulationError(RuntimeError):
     """A step could not be completed (unsolved QP under on_unsolved='raise', NaN state)."""
+
+
+def warm_start_data(keys, row_start, impulse, normal) -> dict:
+    """A stepper's warm start as checkpoints keep it (warm_ + each name): the contacts' keys,
+    row_start and impulses, and their normals, which turn the friction impulses into the
+    next step's tangent basis (qp/_kernels.turn_tangential); left out while unknown (resumed
+    from a checkpoint that had none, before the first step)."""
+    data = dict(keys=keys, row_start=row_start, impulse=impulse)
+    if normal is not None:
+        data["normal"] = normal
+    return data
 
 
 @dataclass
@@ -128,6 +139,7 @@ class Simulation:
         self._previous_keys = np.zeros(0, np.int64)
         self._previous_row_start = np.zeros(1, np.int64)
         self._previous_impulse = np.zeros(0)
+        self._previous_normal = np.zeros((0, model.dim))
         self.step_count = 0
         self.history: list[StepStats] = []
         self.contacts = None
@@ -229,7 +241,8 @@ class Simulation:
             if missed is None:
                 break
             rechecks += 1
-            solved = contacts.key.copy(), qp.row_start.copy(), result.impulse
+            solved = (contacts.key.copy(), qp.row_start.copy(), result.impulse,
+                      contacts.normal.copy())
             ctx, contacts = missed
             done = result.iterations
             qp, result = self._contact_solve(ctx, contacts, v, seconds, solved)
@@ -252,6 +265,7 @@ class Simulation:
         self._previous_keys = contacts.key.copy()
         self._previous_row_start = qp.row_start.copy()
         self._previous_impulse = result.impulse
+        self._previous_normal = contacts.normal.copy()
         self.contacts = contacts
         self.impulse = result.impulse
         stats = StepStats(
@@ -270,15 +284,17 @@ class Simulation:
     def _contact_solve(self, ctx, contacts, v, seconds, solved=None):
         """The QP of the contacts and its solution (with the effects' after-solve stages);
         adds the assembly and solve times to `seconds`. Warm-started from the last step's
-        impulses, or (a recheck) from those of `solved` = (keys, row_start, impulse), the
-        solve of this step it extends."""
+        impulses, or (a recheck) from those of `solved` = (keys, row_start, impulse, normal),
+        the solve of this step it extends."""
         t1 = time.perf_counter()
-        keys, row_start, impulse = solved or (self._previous_keys, self._previous_row_start,
-                                              self._previous_impulse)
+        keys, row_start, impulse, normal = solved or (
+            self._previous_keys, self._previous_row_start, self._previous_impulse,
+            self._previous_normal)
         previous_index, same = match_previous(keys, contacts.key)
         free_momentum = self._free_momentum(ctx, contacts, v)
         qp = self._assemble(ctx, contacts, free_momentum, same and solved is None)
-        warm_impulse = warm_start_impulses(previous_index, row_start, impulse, qp.row_start)
+        warm_impulse = self.assembler.warm_start(previous_index, row_start, impulse, normal,
+                                                 qp.row_start, contacts.normal)
         t2 = time.perf_counter()
         result = self._solve(qp, self.sqrt_mass * v, warm_impulse)
         for effect in self._hooks["after_solve"]:
@@ -451,13 +467,18 @@ class Simulation:
     # ---- checkpoint / resume ------------------------------------------------------------------
     def warm_start_data(self) -> dict:
         """What the next step's warm start depends on (saved in checkpoints)."""
-        return dict(keys=self._previous_keys, row_start=self._previous_row_start,
-                    impulse=self._previous_impulse)
+        return warm_start_data(self._previous_keys, self._previous_row_start,
+                               self._previous_impulse, self._previous_normal)
 
-    def restore_warm_start(self, keys, row_start, impulse, step_count: int) -> None:
+    def restore_warm_start(self, keys, row_start, impulse, step_count: int,
+                           normal=None) -> None:
+        """normal: the contacts' normals (warm_start_data's), which turn the friction impulses
+        into the next step's tangent basis; None (a checkpoint written before they were
+        kept): carried unturned."""
         self._previous_keys = np.asarray(keys, np.int64)
         self._previous_row_start = np.asarray(row_start, np.int64)
         self._previous_impulse = np.asarray(impulse, float)
+        self._previous_normal = None if normal is None else np.asarray(normal, float)
         self.step_count = int(step_count)
 
     def reset_solver(self) -> None:

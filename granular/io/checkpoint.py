@@ -135,17 +135,22 @@ def _merged(path: Path, manifest: dict) -> dict:
     merged = {k: manifest[k] for k in ("time", "step_count", "frames", "run_id")}
     for key in _BODY_KEYS:
         merged[key] = np.concatenate([p[key] for p in loaded])[order]
-    keys, row_start, impulse = sorted_blocks(
+    with_normals = all("warm_normal" in p for p in loaded)
+    keys, row_start, impulse, normal = sorted_blocks(
         np.concatenate([p["warm_keys"] for p in loaded]),
         np.concatenate([np.diff(p["warm_row_start"]) for p in loaded]),
-        np.concatenate([p["warm_impulse"] for p in loaded]))
+        np.concatenate([p["warm_impulse"] for p in loaded]),
+        np.concatenate([p["warm_normal"] for p in loaded]) if with_normals else None)
     merged.update(warm_keys=keys, warm_row_start=row_start, warm_impulse=impulse)
+    if with_normals:
+        merged["warm_normal"] = normal
     return merged
 
 
-def sorted_blocks(keys, lengths, impulse):
-    """Contact blocks (key, its row count, its rows' impulses, in any order) sorted by key:
-    (keys, row_start, impulse) as a stepper keeps its warm start."""
+def sorted_blocks(keys, lengths, impulse, normal=None):
+    """Contact blocks (key, its row count, its rows' impulses, its normal or None, in any
+    order) sorted by key: (keys, row_start, impulse, normal) as a stepper keeps its warm
+    start."""
     keys = np.asarray(keys, np.int64)
     lengths = np.asarray(lengths, np.int64)
     start = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
@@ -153,4 +158,5 @@ def sorted_blocks(keys, lengths, impulse):
     new_start = np.concatenate([[0], np.cumsum(lengths[order])]).astype(np.int64)
     rows = np.repeat(start[:-1][order] - new_start[:-1], lengths[order]) + \
         np.arange(new_start[-1])
-    return keys[order], new_start, np.asarray(impulse, float)[rows]
+    return (keys[order], new_start, np.asarray(impulse, float)[rows],
+            None if normal is None else np.asarray(normal, float)[order])

@@ -36,11 +36,11 @@ from ..contact import ContactFinder, match_previous
 from ..contact.contacts import ContactSet
 from ..effects import StepContext, effects_for
 from ..integrate import _kernels as integrate_kernels
-from ..integrate.stepper import Simulation, SimulationError, StepStats
+from ..integrate.stepper import Simulation, SimulationError, StepStats, warm_start_data
 from ..model import Model
 from ..neighbor import CellList
 from ..qp import QPAssembler
-from ..qp.assembly import ContactQP, sliding_facets, warm_start_impulses
+from ..qp.assembly import ContactQP, sliding_facets
 from ..qp.solver import SolveResult, SolveStatus
 from ..io.checkpoint import sorted_blocks
 from ..state import State
@@ -126,6 +126,7 @@ class DistributedSimulation:
         self._previous_keys = np.zeros(0, np.int64)
         self._previous_row_start = np.zeros(1, np.int64)
         self._previous_impulse = np.zeros(0)
+        self._previous_normal = np.zeros((0, self.dim))
         self.step_count = 0
         self.history: list[StepStats] = []
         self.rank_counts: list[dict] = []   # rank 0: per step, bodies/ghosts/contacts per rank
@@ -269,8 +270,9 @@ class DistributedSimulation:
                                 self.settings.max_recovery_speed)
         qp = assembler.assemble(contacts, h, mass_diagonal * v + h * force, wall_velocity,
                                 False)
-        warm = warm_start_impulses(previous_index, self._previous_row_start,
-                                   self._previous_impulse, qp.row_start)
+        warm = assembler.warm_start(previous_index, self._previous_row_start,
+                                    self._previous_impulse, self._previous_normal,
+                                    qp.row_start, contacts.normal)
         t2 = time.perf_counter()
         owned_dofs = np.repeat(owned, self.dof)
         rows_per_contact = np.diff(qp.row_start)
@@ -300,6 +302,7 @@ class DistributedSimulation:
         self._previous_keys = contacts.key.copy()
         self._previous_row_start = qp.row_start.copy()
         self._previous_impulse = result.impulse.copy()
+        self._previous_normal = contacts.normal.copy()
         self._migrate(partners)
         if self.rebalance_every and (self.step_count + 1) % self.rebalance_every == 0:
             self.rebalance()
@@ -419,7 +422,7 @@ class DistributedSimulation:
             outgoing[p] = ((self.gid[bodies],) + tuple(self.local[n][bodies]
                                                       for n in _STATE_FIELDS)
                            + (self._previous_keys[gone], lengths[gone],
-                              self._previous_impulse[rows]))
+                              self._previous_impulse[rows], self._previous_normal[gone]))
         received = exchange(self.comm, targets, outgoing)
         self.migrated += int(leaving.sum())
         stay = ~leaving
@@ -427,21 +430,21 @@ class DistributedSimulation:
         stay_rows = np.repeat(stay_contacts, lengths)
         parts = [(self.gid[stay],) + tuple(self.local[n][stay] for n in _STATE_FIELDS)
                  + (self._previous_keys[stay_contacts], lengths[stay_contacts],
-                    self._previous_impulse[stay_rows])]
+                    self._previous_impulse[stay_rows], self._previous_normal[stay_contacts])]
         parts += [received[p] for p in targets]
         gid = np.concatenate([part[0] for part in parts])
         order = np.argsort(gid, kind="stable")
         self.gid = gid[order]
         for k, name in enumerate(_STATE_FIELDS):
             self.local[name] = np.concatenate([part[1 + k] for part in parts])[order]
-        self._set_warm_start(np.concatenate([part[5] for part in parts]),
-                             np.concatenate([part[6] for part in parts]),
-                             np.concatenate([part[7] for part in parts]))
+        self._set_warm_start(*(np.concatenate([part[k] for part in parts])
+                               for k in range(5, 9)))
 
-    def _set_warm_start(self, keys, lengths, impulse) -> None:
-        """The warm-start data from contact blocks in any order, sorted by key."""
-        self._previous_keys, self._previous_row_start, self._previous_impulse = \
-            sorted_blocks(keys, lengths, impulse)
+    def _set_warm_start(self, keys, lengths, impulse, normal) -> None:
+        """The warm-start data from contact blocks in any order, sorted by key (normal None:
+        a checkpoint without them, the tangential impulses carried unturned once)."""
+        self._previous_keys, self._previous_row_start, self._previous_impulse, \
+            self._previous_normal = sorted_blocks(keys, lengths, impulse, normal)
 
     def rebalance(self) -> bool:
         """Move the cut planes to the quantiles of the bodies when the busiest rank holds more
@@ -481,18 +484,21 @@ class DistributedSimulation:
         return State(self.time, *fields)
 
     def warm_start_data(self) -> dict:
-        """This rank's warm start (keys, row_start, impulse of the contacts it owns), as its
-        checkpoint part holds it; io/checkpoint.py merges the parts for any rank count."""
-        return dict(keys=self._previous_keys, row_start=self._previous_row_start,
-                    impulse=self._previous_impulse)
+        """This rank's warm start (keys, row_start, impulse and normal of the contacts it
+        owns), as its checkpoint part holds it; io/checkpoint.py merges the parts for any
+        rank count."""
+        return warm_start_data(self._previous_keys, self._previous_row_start,
+                               self._previous_impulse, self._previous_normal)
 
-    def restore_warm_start(self, keys, row_start, impulse, step_count: int) -> None:
+    def restore_warm_start(self, keys, row_start, impulse, step_count: int,
+                           normal=None) -> None:
         """Each rank keeps the checkpoint's contacts whose first body it owns."""
         keys = np.asarray(keys, np.int64)
         lengths = np.diff(np.asarray(row_start, np.int64))
         mine = np.isin(keys // self._key_stride, self.gid)
         rows = np.repeat(mine, lengths)
-        self._set_warm_start(keys[mine], lengths[mine], np.asarray(impulse, float)[rows])
+        self._set_warm_start(keys[mine], lengths[mine], np.asarray(impulse, float)[rows],
+                             None if normal is None else np.asarray(normal, float)[mine])
         self.step_count = int(step_count)
 
     def reset_solver(self) -> None:

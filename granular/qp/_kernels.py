@@ -323,6 +323,51 @@ def write_rows(family, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, f
 
 
 @njit(cache=True)
+def turn_tangential(exact, previous_index, previous_row_start, previous_normal, row_start,
+                    normal, out):
+    """3D: turn each carried contact's friction impulses (in `out`, in the previous step's
+    tangent basis) into this step's. tangent_basis changes where two components of a normal
+    are equal and largest, which a packing against axis-aligned walls puts normals on (45
+    degrees), and turns the basis there by 90 degrees or more: unturned, such a contact's
+    friction impulse points that far off and drove its bodies at up to ~0.5 m/s in the first
+    iterate of issue 11's bed at rest.
+    exact (eq. 18, rows [n; t1; t2]): the friction impulse is carried as the world vector it
+    is, less its part along the new normal. Polyhedral (eq. 16, m facet rows at angles
+    2 pi k / m): facet k's multiplier moves to the facet nearest to where its direction lies
+    in the new basis (a cyclic shift by the bases' angle, rounded to facets; none while the
+    basis only drifts with the normal): the normal impulse kept, the friction impulse turned to
+    within half a facet's angle (pi / m) of where it was."""
+    scratch = np.empty(0)
+    for c in range(previous_index.shape[0]):
+        p = previous_index[c]
+        r = row_start[c]
+        rows = row_start[c + 1] - r
+        if p < 0 or rows < 3 or previous_row_start[p + 1] - previous_row_start[p] != rows:
+            continue
+        _, s1, s2 = tangent_basis(previous_normal, p)
+        _, t1, t2 = tangent_basis(normal, c)
+        if exact:
+            a, b = out[r + 1], out[r + 2]
+            f0 = a * s1[0] + b * s2[0]
+            f1 = a * s1[1] + b * s2[1]
+            f2 = a * s1[2] + b * s2[2]
+            out[r + 1] = f0 * t1[0] + f1 * t1[1] + f2 * t1[2]
+            out[r + 2] = f0 * t2[0] + f1 * t2[1] + f2 * t2[2]
+            continue
+        angle = np.arctan2(s1[0] * t2[0] + s1[1] * t2[1] + s1[2] * t2[2],
+                           s1[0] * t1[0] + s1[1] * t1[1] + s1[2] * t1[2])
+        shift = int(np.round(angle * rows / (2.0 * np.pi))) % rows
+        if shift == 0:
+            continue
+        if scratch.shape[0] < rows:
+            scratch = np.empty(rows)
+        for k in range(rows):
+            scratch[k] = out[r + k]
+        for k in range(rows):
+            out[r + (k + shift) % rows] = scratch[k]
+
+
+@njit(cache=True)
 def map_multipliers(previous_index, previous_row_start, previous_impulse, row_start, out):
     """Warm start: carry each contact's facet impulses over from the step before (by id)."""
     for c in range(previous_index.shape[0]):

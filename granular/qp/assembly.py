@@ -135,6 +135,17 @@ class QPAssembler:
             self.row_index = np.empty(self._nnz_capacity, np.int64)
             self.values = np.empty(self._nnz_capacity)
 
+    def warm_start(self, previous_index, previous_row_start, previous_impulse,
+                   previous_normal, row_start, normal) -> np.ndarray:
+        """warm_start_impulses for this assembler's rows: in 3D the cones' friction rows
+        depend on the tangent basis, which may change from step to step, so they are turned
+        with both steps' normals (previous_normal None: carried unturned)."""
+        turn = self.dim == 3 and previous_normal is not None and \
+            self.rows.family in (_kernels.EXACT, _kernels.POLYHEDRAL)
+        return warm_start_impulses(previous_index, previous_row_start, previous_impulse,
+                                   row_start, *((previous_normal, normal) if turn else ()),
+                                   exact=self.rows.family == _kernels.EXACT)
+
     def assemble(self, contacts, h: float, free_momentum: np.ndarray,
                  wall_velocity: np.ndarray, same_pattern: bool) -> ContactQP:
         """free_momentum = -k of eq. (17) = M v_l + h f: the linear term is M^(-1/2) k.
@@ -169,12 +180,20 @@ class QPAssembler:
 
 
 def warm_start_impulses(previous_index: np.ndarray, previous_row_start: np.ndarray,
-                        previous_impulse: np.ndarray, row_start: np.ndarray) -> np.ndarray:
+                        previous_impulse: np.ndarray, row_start: np.ndarray,
+                        previous_normal: np.ndarray | None = None,
+                        normal: np.ndarray | None = None, exact: bool = False) -> np.ndarray:
     """Each contact's row impulses of the step before (previous_index from
-    contact.match_previous), zero for a new contact or one whose row count changed."""
+    contact.match_previous), zero for a new contact or one whose row count changed. Given
+    both steps' normals (3D rows of the exact cone, exact = True, or of the polyhedral one:
+    QPAssembler.warm_start), the friction impulses are turned into this step's tangent basis
+    (_kernels.turn_tangential)."""
     out = np.empty(int(row_start[-1]))
     _kernels.map_multipliers(previous_index, previous_row_start, previous_impulse, row_start,
                              out)
+    if previous_normal is not None and normal is not None:
+        _kernels.turn_tangential(exact, previous_index, previous_row_start, previous_normal,
+                                 row_start, normal, out)
     return out
 
 
