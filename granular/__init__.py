@@ -24,6 +24,12 @@ if not os.environ.get("NUMBA_CACHE_DIR"):
     if "numba" in sys.modules:      # imported before us: its config has already read the env
         sys.modules["numba"].config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
 
+# numba colours its error messages with colorama where that is installed, and colorama's
+# exit handler then writes a terminal reset (ESC[0m) to stdout whenever stdout is a terminal:
+# under mpiexec (OpenMPI hands each rank a pseudo-terminal) every run's printed directory
+# gained one. Read when numba.core.errors is first imported; the user's setting wins.
+os.environ.setdefault("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", "1")
+
 from .scene import Scene, Material, lattice_pack, random_pack, settled_pile  # noqa: E402
 from .model import Model, Walls  # noqa: E402
 from .state import State  # noqa: E402

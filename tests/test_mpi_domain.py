@@ -179,6 +179,9 @@ def test_mpiexec_trajectory_is_the_one_rank_trajectory(tmp_path):
     result = mpiexec(2, "-m", "granular.cli", "run", str(BRAZIL_NUT), "--out", str(out),
                      *TIGHT, "--set", "run.duration=0.2", "--quiet")
     assert result.returncode == 0, result.stderr[-3000:]
+    # --quiet prints the run directory and nothing else (OpenMPI gives each rank a terminal,
+    # where numba's colorama once added a reset sequence at exit: granular/__init__.py)
+    assert result.stdout == f"{out}\n"
     # resumed on the same rank count: the second segment has the parts of 2 ranks again
     result = mpiexec(2, "-m", "granular.cli", "resume", str(out), "--set", "run.duration=0.3",
                      "--quiet")
