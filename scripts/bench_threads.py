@@ -32,12 +32,13 @@ from granular.qp.dual_solver import DualSolver, with_body_form
 
 # Bytes per contact and APGD iteration the block form must move at least (3D, 3 rows, 12
 # columns, the body form): the block (36 doubles, 288 B) and its two bodies' first columns
-# (2 int64, 16 B) read in both operator passes (608 B); the row vectors (3 doubles each) read or written by the iteration's
-# vector passes: A x - l (lower read, g written: 48 B), the projected step (y, g_y, mu read,
-# candidate written: 80 B), the curvature test (candidate, y, g_c, g_y, gamma: 120 B), the
-# residual (candidate, g_c, scale, inverse: 96 B), the momentum update (candidate, gamma, g_c,
-# g read; y, gamma, g_y, g written: 192 B); the body velocities (x, 12 per contact, on the
-# bed ~1.4 body dofs per contact row triple) stay in cache and are not counted.
+# (2 int64, 16 B) read in both operator passes (608 B); the row vectors (3 doubles each) read
+# or written by the iteration's vector passes: A x - l (lower read, g written: 48 B), the
+# projected step (y, g_y, mu read, candidate written: 80 B), the curvature test (candidate,
+# y, g_c, g_y, gamma: 120 B), the residual (candidate, g_c, scale, inverse: 96 B), the
+# momentum update (candidate, gamma, g_c, g read; y, gamma, g_y, g written: 192 B); the body
+# velocities (x, 12 per contact, on the bed ~1.4 body dofs per contact row triple) stay in
+# cache and are not counted.
 ITERATION_BYTES = 608 + 48 + 80 + 120 + 96 + 192
 
 

@@ -14,9 +14,11 @@ Body form (3D, three rows per contact): where every contact's columns are one or
 six consecutive dofs (every 3D scene: a wall or fixed body has none), `body_layout` copies the
 (preconditioned) blocks into a fixed 3 x 12 layout with each side's first column (`pair`; a
 contact with one body has zeros for its second side, which names the first one's columns),
-and the operator passes loop over exactly two six-column groups with contiguous loads: A^T gamma 1.5-1.8x, A x 1.6-2.7x faster per contact than over
-twelve column indices on the captured 1000-sphere bed (docs/solvers.md). Elsewhere `pair` is
-empty (NO_BODIES) and the passes take the column-index loops.
+and the operator passes loop over exactly two six-column groups with contiguous loads:
+A^T gamma 1.5-1.8x, A x 1.6-2.7x faster per contact than over twelve column indices on the
+captured 1000-sphere bed (docs/solvers.md). 2D (two rows on bodies of three dofs) has its own
+2 x 6 layout. Elsewhere `pair` is empty (NO_BODIES) and the passes take the column-index
+loops.
 
 Preconditioning keeps the cone: gamma_c = D_c y_c with D_c = diag(d_n, d_t, d_t) maps the
 Coulomb cone of mu onto the one of mu' = mu d_n / d_t (`cone_scaling`), so APGD runs on y with
@@ -29,11 +31,11 @@ Threads: every pass is written once with its loops over contacts or rows as `pra
 (`_pass`) and compiled twice: as itself, where prange is a plain loop (`SERIAL`), and as a
 twin compiled with numba's parallel=True whose globals name the other passes' twins
 (`_PARALLEL_NAMESPACE`), where those loops are split over numba's threads (`PARALLEL`).
-Only A^T gamma is not a loop of independent iterations (two contacts of one body add into its columns): in parallel each thread
-scatters its share of the contacts into its own row of `partial`, and a second loop over
-the columns sums the rows (a column-major gather does 2.2x the scatter's work and a
-colouring starts the threads once per colour: docs/solvers.md, "Threads"). Both variants
-give the same iterates up to the order of the sums.
+Only A^T gamma is not a loop of independent iterations (two contacts of one body add into
+its columns): in parallel each thread scatters its share of the contacts into its own row
+of `partial`, and a second loop over the columns sums the rows (a column-major gather does
+2.2x the scatter's work and a colouring starts the threads once per colour: docs/solvers.md,
+"Threads"). Both variants give the same iterates up to the order of the sums.
 """
 import types
 from typing import NamedTuple
