@@ -233,6 +233,52 @@ def test_polyhedral_rows_on_blocks_are_the_csc_iteration():
     assert blocks.impulse.min() >= 0.0
 
 
+def test_facet_form_passes_match_the_csc():
+    """3D polyhedral contacts (eq. 16, m = 8 facet rows each) in the facet form: each block
+    is kept as the 3 x 12 block of [n; mu t1; mu t2] it is made of, and A^T gamma - q and
+    A x - l through it are the CSC's. A block whose rows are not such facets (one entry
+    changed) is refused, so it keeps the column passes."""
+    from granular.qp import _dual_block_kernels as bk
+    from granular.qp._dual_kernels import times_minus, transpose_times_minus
+    from granular.qp.blocks import ContactBlocks
+    qp, _, _, _ = captured_qp(3, cone="polyhedral", n=120)
+    sizes = np.diff(qp.row_start)
+    assert np.all(sizes == 8)
+    contacts = sizes.shape[0]
+    b = ContactBlocks().gather(qp, False, np.zeros(contacts))
+    pair = np.empty((contacts, 2), np.int64)
+    body = np.empty(36 * contacts)
+    assert bk.facet_layout(8, b["cols"], b["col_start"], b["block"], pair, body)
+    ops = (8, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start, pair, body)
+    rng = np.random.default_rng(4)
+    gamma, x = rng.normal(size=qp.n_rows), rng.normal(size=qp.n_vars)
+    out_x, out_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
+    bk.SERIAL.transpose_times_minus(*ops, gamma, qp.q, out_x, np.empty((1, qp.n_vars)))
+    bk.SERIAL.times_minus(*ops, x, qp.lower, out_g)
+    csc_x, csc_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
+    transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q, csc_x)
+    times_minus(qp.col_ptr, qp.row_index, qp.values, x, qp.lower, csc_g)
+    assert np.allclose(out_x, csc_x, rtol=0, atol=1e-12 * np.abs(csc_x).max())
+    assert np.allclose(out_g, csc_g, rtol=0, atol=1e-12 * np.abs(csc_g).max())
+    changed = b["block"].copy()
+    changed[8 * b["col_start"][5] + 3] *= 1.01
+    assert not bk.facet_layout(8, b["cols"], b["col_start"], changed, pair, body)
+
+
+def test_3d_facets_on_blocks_are_the_csc_iteration():
+    """The dual solver on 3D polyhedral rows (8 facets) takes the facet form: the CSC path's
+    iteration (the same count, the same answer to rounding) and its residual measure."""
+    qp, warm_x, warm_impulse, _ = captured_qp(3, cone="polyhedral", n=120)
+    csc = DualSolver(tolerance=1e-8, blocks=False).solve(qp, warm_x, warm_impulse)
+    blocks = DualSolver(tolerance=1e-8).solve(qp, warm_x, warm_impulse)
+    assert csc.solved and blocks.solved and csc.iterations > 10
+    assert abs(blocks.iterations - csc.iterations) <= 2
+    assert np.abs(blocks.x - csc.x).max() < 1e-8 * np.abs(csc.x).max()
+    assert blocks.residual == pytest.approx(
+        contact_residuals(qp, blocks.x, blocks.impulse)["relative"], rel=1e-6)
+    assert blocks.impulse.min() >= 0.0
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 def test_preconditioned_solution_meets_the_cone_conditions(dim):
     """Eq. (18)'s conditions at the preconditioned answer, checked in the original variables:

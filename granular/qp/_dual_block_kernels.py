@@ -17,8 +17,10 @@ contact with one body has zeros for its second side, which names the first one's
 and the operator passes loop over exactly two six-column groups with contiguous loads:
 A^T gamma 1.5-1.8x, A x 1.6-2.7x faster per contact than over twelve column indices on the
 captured 1000-sphere bed (docs/solvers.md). 2D (two rows on bodies of three dofs) has its own
-2 x 6 layout. Elsewhere `pair` is empty (NO_BODIES) and the passes take the column-index
-loops.
+2 x 6 layout. 3D polyhedral contacts of m facet rows (eq. 16) keep the 3 x 12 block of
+[n; mu t1; mu t2] their rows are made of (`facet_layout`): a pass maps a contact's m
+multipliers onto it and back with the facets' cos and sin, so it reads 36 numbers a contact,
+not 12 m. Elsewhere `pair` is empty (NO_BODIES) and the passes take the column-index loops.
 
 Preconditioning keeps the cone: gamma_c = D_c y_c with D_c = diag(d_n, d_t, d_t) maps the
 Coulomb cone of mu onto the one of mu' = mu d_n / d_t (`cone_scaling`), so APGD runs on y with
@@ -113,6 +115,70 @@ def body_layout(rows, dof, cols, col_start, block, pair, body):
     return True
 
 
+@njit(cache=True, error_model="numpy")
+def _facet_angles(facets):
+    """cos and sin of the facet angles 2 pi k / m of eq. (16)'s d_k (qp/_kernels.py)."""
+    cos = np.empty(facets)
+    sin = np.empty(facets)
+    for k in range(facets):
+        cos[k] = np.cos(2.0 * np.pi * k / facets)
+        sin[k] = np.sin(2.0 * np.pi * k / facets)
+    return cos, sin
+
+
+@njit(cache=True, error_model="numpy")
+def facet_layout(facets, cols, col_start, block, pair, body):
+    """The body form of 3D polyhedral contacts of m = `facets` rows each (eq. 16: row k is
+    u_k = n + mu d_k, d_k = cos(2 pi k/m) t1 + sin(2 pi k/m) t2, on bodies of 6 dofs): a
+    contact's m x 12 block is C B_c with C_k = (1, cos, sin) of facet k and B_c the 3 x 12 block
+    of [n; mu t1; mu t2], which `body` holds as body_layout's 3D layout does (row sums over
+    the facets recover it: sum_k d_k = 0, sum_k cos^2 = m / 2 for m >= 3). So an operator
+    pass reads 3 x 12 numbers per contact, not m x 12. Returns False (pair and body unusable)
+    where a contact's columns are not one or two bodies' 6 dofs, or its rows are not facets of
+    that form (rolling facets, effects/rolling.py): the rows rebuilt from B_c are checked
+    against the block."""
+    cos, sin = _facet_angles(facets)
+    for c in range(col_start.shape[0] - 1):
+        c0 = col_start[c]
+        width = col_start[c + 1] - c0
+        if width != 6 and width != 12:
+            return False
+        for side in range(2):
+            at = (2 * c + side) * 18
+            if 6 * side >= width:
+                pair[c, side] = pair[c, 0]
+                for k in range(18):
+                    body[at + k] = 0.0
+                continue
+            first = cols[c0 + 6 * side]
+            for m in range(6):
+                if cols[c0 + 6 * side + m] != first + m:
+                    return False
+            pair[c, side] = first
+            for m in range(6):
+                column = facets * (c0 + 6 * side + m)
+                n = 0.0
+                t1 = 0.0
+                t2 = 0.0
+                size = 0.0
+                for k in range(facets):
+                    a = block[column + k]
+                    n += a
+                    t1 += cos[k] * a
+                    t2 += sin[k] * a
+                    size = max(size, abs(a))
+                n /= facets
+                t1 *= 2.0 / facets
+                t2 *= 2.0 / facets
+                for k in range(facets):
+                    if abs(n + cos[k] * t1 + sin[k] * t2 - block[column + k]) > 1e-12 * size:
+                        return False
+                body[at + 3 * m] = n
+                body[at + 3 * m + 1] = t1
+                body[at + 3 * m + 2] = t2
+    return True
+
+
 @_pass
 def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, lo, hi, gamma,
              out):
@@ -128,7 +194,7 @@ def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, l
                 p = 36 * c + 3 * m
                 out[a + m] += body[p] * g0 + body[p + 1] * g1 + body[p + 2] * g2
                 out[b + m] += body[p + 18] * g0 + body[p + 19] * g1 + body[p + 20] * g2
-    elif pair.shape[0] > 0:        # 2D: two rows, three dofs a side
+    elif pair.shape[0] > 0 and rows == 2:        # 2D: two rows, three dofs a side
         for c in range(lo, hi):
             g0 = gamma[2 * c]
             g1 = gamma[2 * c + 1]
@@ -138,6 +204,23 @@ def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, l
                 p = 12 * c + 2 * m
                 out[a + m] += body[p] * g0 + body[p + 1] * g1
                 out[b + m] += body[p + 6] * g0 + body[p + 7] * g1
+    elif pair.shape[0] > 0:        # 3D facets (facet_layout): B_c^T (C^T gamma_c)
+        cos, sin = _facet_angles(rows)
+        for c in range(lo, hi):
+            g0 = 0.0
+            g1 = 0.0
+            g2 = 0.0
+            for k in range(rows):
+                gk = gamma[rows * c + k]
+                g0 += gk
+                g1 += cos[k] * gk
+                g2 += sin[k] * gk
+            a = pair[c, 0]
+            b = pair[c, 1]
+            for m in range(6):
+                p = 36 * c + 3 * m
+                out[a + m] += body[p] * g0 + body[p + 1] * g1 + body[p + 2] * g2
+                out[b + m] += body[p + 18] * g0 + body[p + 19] * g1 + body[p + 20] * g2
     elif rows == 3:
         for c in range(lo, hi):
             g0 = gamma[3 * c]
@@ -219,7 +302,7 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, bod
             g[3 * c] = y0
             g[3 * c + 1] = y1
             g[3 * c + 2] = y2
-    elif pair.shape[0] > 0:        # 2D
+    elif pair.shape[0] > 0 and rows == 2:        # 2D
         for c in prange(n_contacts):
             y0 = -lower[2 * c]
             y1 = -lower[2 * c + 1]
@@ -233,6 +316,24 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, bod
                 y1 += body[p + 1] * xa + body[p + 7] * xb
             g[2 * c] = y0
             g[2 * c + 1] = y1
+    elif pair.shape[0] > 0:        # 3D facets (facet_layout): C (B_c x) - l
+        cos, sin = _facet_angles(rows)
+        for c in prange(n_contacts):
+            y0 = 0.0
+            y1 = 0.0
+            y2 = 0.0
+            a = pair[c, 0]
+            b = pair[c, 1]
+            for m in range(6):
+                p = 36 * c + 3 * m
+                xa = x[a + m]
+                xb = x[b + m]
+                y0 += body[p] * xa + body[p + 18] * xb
+                y1 += body[p + 1] * xa + body[p + 19] * xb
+                y2 += body[p + 2] * xa + body[p + 20] * xb
+            for k in range(rows):
+                r = rows * c + k
+                g[r] = y0 + cos[k] * y1 + sin[k] * y2 - lower[r]
     elif rows == 3:
         for c in prange(n_contacts):
             c0 = col_start[c]
@@ -343,8 +444,12 @@ def _set(v, r0, nr, a, b, c):
 
 
 @_pass
-def _project_all(gamma, row_start, mu):
-    """gamma = P_K(gamma) in place, per contact block."""
+def _project_all(rows, gamma, row_start, mu):
+    """gamma = P_K(gamma) in place, per contact block (rows > 3: facet rows, each >= 0)."""
+    if rows > 3:
+        for i in prange(gamma.shape[0]):
+            gamma[i] = max(gamma[i], 0.0)
+        return
     for c in prange(row_start.shape[0] - 1):
         r0 = row_start[c]
         nr = row_start[c + 1] - r0
@@ -386,6 +491,11 @@ def _residual(rows, y, g_scaled, row_start, mu, scale, inverse, omega):
         for c in prange(row_start.shape[0] - 1):
             worst = max(worst, _residual_term(y, g_scaled, 2 * c, 2, mu[c], scale, inverse,
                                               omega))
+    elif rows > 3:      # facet rows, per row as the CSC path's polyhedral measure
+        for i in prange(y.shape[0]):
+            a = y[i] * scale[i]
+            d = a - max(a - omega * g_scaled[i] * inverse[i], 0.0)
+            worst = max(worst, d * d)
     else:
         for c in prange(row_start.shape[0] - 1):
             r0 = row_start[c]
@@ -452,6 +562,11 @@ def _step(rows, y, g_y, step, row_start, mu, candidate):
     elif rows == 2:
         for c in prange(row_start.shape[0] - 1):
             quadratic += _step_term(y, g_y, step, 2 * c, 2, mu[c], candidate)
+    elif rows > 3:      # facet rows (eq. 16), each kept >= 0
+        for i in prange(y.shape[0]):
+            p = max(y[i] - step * g_y[i], 0.0)
+            candidate[i] = p
+            quadratic += (p - y[i]) ** 2
     else:
         for c in prange(row_start.shape[0] - 1):
             r0 = row_start[c]
@@ -473,7 +588,7 @@ def apgd(rows, block, cols, block_start, col_start, row_start, pair, body, q, lo
     Returns (iterations, residual, final Lipschitz estimate, converged). x is not carried
     along (g_y follows from g by linearity): it is set at the end."""
     n = gamma.shape[0]
-    _project_all(gamma, row_start, mu)
+    _project_all(rows, gamma, row_start, mu)
     _evaluate(rows, block, cols, block_start, col_start, row_start, pair, body, q, lower,
               gamma, x, g, partial)
     current = _residual(rows, gamma, g, row_start, mu_original, scale, inverse, omega)

@@ -14,9 +14,12 @@ impulses of eq. 18). A A^T is never formed. Two forms:
   D_c = diag(d_n, d_t, d_t) = W_c^(-1/2) for spheres (W_c = B_c B_c^T): APGD then runs on
   y = D^-1 gamma in the Coulomb cone of mu' = mu d_n / d_t, a block-Jacobi preconditioner that
   keeps the cone a cone.
-* polyhedral rows (eq. 16) of at most three facets per contact (2D's two): the same blocks,
-  each row projected on >= 0 (mu = ORTHANT in the kernels), unscaled, so the iterates are the
-  CSC path's; more facets (3D polyhedral, rolling facets): A in CSC (_dual_kernels.py).
+* polyhedral rows (eq. 16) of at most three facets per contact (2D's two), or of the same
+  number m for every contact (3D's facets: each contact's m x 12 block is kept as the 3 x 12
+  block of [n; mu t1; mu t2] it is made of, _dual_block_kernels.facet_layout): the same
+  blocks, each row projected on >= 0 (mu = ORTHANT in the kernels), unscaled, so the iterates
+  are the CSC path's; rows of other shapes (contacts of 1 and m rows mixed, rolling facets):
+  A in CSC (_dual_kernels.py).
 
 Stopping rule (both forms): the natural-map residual of the original variables
 max_c |(gamma - P_K(gamma - omega g))_c| / omega  (velocity units, omega = 1 / max_i
@@ -166,11 +169,15 @@ def with_body_form(ops, blocks: ContactBlocks):
     `blocks`, where every contact has 3 rows on bodies of 6 dofs (3D) or 2 rows on bodies of
     3 (2D) (_dual_block_kernels.body_layout); else ops unchanged (the column-index passes)."""
     rows, block, cols, block_start, col_start, row_start = ops[:6]
+    contacts = row_start.shape[0] - 1
+    pair = blocks.array("pair", 2 * contacts, np.int64).reshape(contacts, 2)
+    if rows > 3:        # 3D polyhedral facets: the 3 x 12 blocks they are made of
+        body = blocks.array("body", 36 * contacts)
+        laid = block_kernels.facet_layout(rows, cols, col_start, block, pair, body)
+        return (*ops[:6], pair, body) if laid else ops
     dof = {3: 6, 2: 3}.get(rows)
     if dof is None:
         return ops
-    contacts = row_start.shape[0] - 1
-    pair = blocks.array("pair", 2 * contacts, np.int64).reshape(contacts, 2)
     body = blocks.array("body", 2 * dof * rows * contacts)
     if not block_kernels.body_layout(rows, dof, cols, col_start, block, pair, body):
         return ops
@@ -217,11 +224,14 @@ class DualSolver:
         w = self._workspace.get(qp.n_rows, qp.n_vars)
         if exact and self.settings.blocks:
             return self._solve_blocks(qp, mu, gamma, w, self.settings.precondition)
-        if self.settings.blocks and np.diff(qp.row_start).max(initial=0) <= 3:
-            # polyhedral rows of at most three facets per contact (2D's two): the block
-            # passes with each row kept >= 0, unscaled (the CSC iteration's iterates; a row
-            # scaling of the polyhedral rows failed the 1000:1 mass-ratio bed: docs/solvers.md,
-            # "2D polyhedral rows on the blocks")
+        sizes = np.diff(qp.row_start)
+        if self.settings.blocks and (sizes.max(initial=0) <= 3 or np.all(sizes == sizes[0])):
+            # polyhedral rows of at most three facets per contact (2D's two), or the same
+            # number for every contact (3D's m facets: on the 3 x 12 blocks they are made of,
+            # _dual_block_kernels.facet_layout): the block passes with each row kept >= 0,
+            # unscaled (the CSC iteration's iterates; a row scaling of the polyhedral rows
+            # failed the 1000:1 mass-ratio bed: docs/solvers.md, "2D polyhedral rows on the
+            # blocks")
             orthant = np.full(mu.shape[0], block_kernels.ORTHANT)
             return self._solve_blocks(qp, orthant, gamma, w, False)
         return self._solve_csc(qp, exact, mu, gamma, w)
