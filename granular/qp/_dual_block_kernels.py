@@ -179,21 +179,43 @@ def facet_layout(facets, cols, col_start, block, pair, body):
     return True
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _body_scatter3(body, pair, c, g0, g1, g2, out):
+    """out += B_c^T (g0, g1, g2) for contact c's 3 x 12 block in the 3D body layout."""
+    a = pair[c, 0]
+    b = pair[c, 1]
+    for m in range(6):
+        p = 36 * c + 3 * m
+        out[a + m] += body[p] * g0 + body[p + 1] * g1 + body[p + 2] * g2
+        out[b + m] += body[p + 18] * g0 + body[p + 19] * g1 + body[p + 20] * g2
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _body_times3(body, pair, c, x):
+    """B_c x for contact c's 3 x 12 block in the 3D body layout."""
+    a = pair[c, 0]
+    b = pair[c, 1]
+    y0 = 0.0
+    y1 = 0.0
+    y2 = 0.0
+    for m in range(6):
+        p = 36 * c + 3 * m
+        xa = x[a + m]
+        xb = x[b + m]
+        y0 += body[p] * xa + body[p + 18] * xb
+        y1 += body[p + 1] * xa + body[p + 19] * xb
+        y2 += body[p + 2] * xa + body[p + 20] * xb
+    return y0, y1, y2
+
+
 @_pass
 def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, lo, hi, gamma,
              out):
     """out[cols_c] += B_c^T gamma_c for the contacts lo..hi-1."""
     if pair.shape[0] > 0 and rows == 3:
         for c in range(lo, hi):
-            g0 = gamma[3 * c]
-            g1 = gamma[3 * c + 1]
-            g2 = gamma[3 * c + 2]
-            a = pair[c, 0]
-            b = pair[c, 1]
-            for m in range(6):
-                p = 36 * c + 3 * m
-                out[a + m] += body[p] * g0 + body[p + 1] * g1 + body[p + 2] * g2
-                out[b + m] += body[p + 18] * g0 + body[p + 19] * g1 + body[p + 20] * g2
+            _body_scatter3(body, pair, c, gamma[3 * c], gamma[3 * c + 1], gamma[3 * c + 2],
+                           out)
     elif pair.shape[0] > 0 and rows == 2:        # 2D: two rows, three dofs a side
         for c in range(lo, hi):
             g0 = gamma[2 * c]
@@ -215,12 +237,7 @@ def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, l
                 g0 += gk
                 g1 += cos[k] * gk
                 g2 += sin[k] * gk
-            a = pair[c, 0]
-            b = pair[c, 1]
-            for m in range(6):
-                p = 36 * c + 3 * m
-                out[a + m] += body[p] * g0 + body[p + 1] * g1 + body[p + 2] * g2
-                out[b + m] += body[p + 18] * g0 + body[p + 19] * g1 + body[p + 20] * g2
+            _body_scatter3(body, pair, c, g0, g1, g2, out)
     elif rows == 3:
         for c in range(lo, hi):
             g0 = gamma[3 * c]
@@ -287,21 +304,10 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, bod
     n_contacts = row_start.shape[0] - 1
     if pair.shape[0] > 0 and rows == 3:
         for c in prange(n_contacts):
-            y0 = -lower[3 * c]
-            y1 = -lower[3 * c + 1]
-            y2 = -lower[3 * c + 2]
-            a = pair[c, 0]
-            b = pair[c, 1]
-            for m in range(6):
-                p = 36 * c + 3 * m
-                xa = x[a + m]
-                xb = x[b + m]
-                y0 += body[p] * xa + body[p + 18] * xb
-                y1 += body[p + 1] * xa + body[p + 19] * xb
-                y2 += body[p + 2] * xa + body[p + 20] * xb
-            g[3 * c] = y0
-            g[3 * c + 1] = y1
-            g[3 * c + 2] = y2
+            y0, y1, y2 = _body_times3(body, pair, c, x)
+            g[3 * c] = y0 - lower[3 * c]
+            g[3 * c + 1] = y1 - lower[3 * c + 1]
+            g[3 * c + 2] = y2 - lower[3 * c + 2]
     elif pair.shape[0] > 0 and rows == 2:        # 2D
         for c in prange(n_contacts):
             y0 = -lower[2 * c]
@@ -319,18 +325,7 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, bod
     elif pair.shape[0] > 0:        # 3D facets (facet_layout): C (B_c x) - l
         cos, sin = _facet_angles(rows)
         for c in prange(n_contacts):
-            y0 = 0.0
-            y1 = 0.0
-            y2 = 0.0
-            a = pair[c, 0]
-            b = pair[c, 1]
-            for m in range(6):
-                p = 36 * c + 3 * m
-                xa = x[a + m]
-                xb = x[b + m]
-                y0 += body[p] * xa + body[p + 18] * xb
-                y1 += body[p + 1] * xa + body[p + 19] * xb
-                y2 += body[p + 2] * xa + body[p + 20] * xb
+            y0, y1, y2 = _body_times3(body, pair, c, x)
             for k in range(rows):
                 r = rows * c + k
                 g[r] = y0 + cos[k] * y1 + sin[k] * y2 - lower[r]

@@ -13,7 +13,8 @@ by side (docs/solvers.md, "Choosing a solver" and "What accuracy costs on the sh
   piles of 200 and 1000 bodies it took 0.3 / 1.2 ms a step in 2D (OSQP 6.1 / 31.8 ms,
   Gauss-Seidel 0.8 / 13.9 ms) and 15.5 / 175 ms in 3D (OSQP 56 / 763 ms, Gauss-Seidel
   21 / 180 ms: the eight nearly parallel facet rows of a contact make its local solve
-  iterative).
+  iterative); since 2026-12-21 the 3D facets run on the block passes (the facet form,
+  docs/solvers.md), 2.2-2.5x faster per solve than those CSC figures' path.
 * exact cone (eq. 18), 2D: the same (the 2D exact cone is the two-facet polyhedral one).
 * exact cone, 3D: the dual solver at relative tolerance 1e-3 unless the config sets one: the
   knee of the shaken-bed study, where packing fraction, intruder height and penetration are
