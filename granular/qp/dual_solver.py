@@ -18,7 +18,8 @@ impulses of eq. 18). A A^T is never formed. Two forms:
   number m for every contact (3D's facets: each contact's m x 12 block is kept as the 3 x 12
   block of [n; mu t1; mu t2] it is made of, _dual_block_kernels.facet_layout): the same
   blocks, each row projected on >= 0 (mu = ORTHANT in the kernels), unscaled, so the iterates
-  are the CSC path's; rows of other shapes (contacts of 1 and m rows mixed, rolling facets):
+  are the CSC path's (the same number of rows that are not such facets, rolling facets: the
+  blocks' column-index passes); contacts of different row counts over three (1 and m mixed):
   A in CSC (_dual_kernels.py).
 
 Stopping rule (both forms): the natural-map residual of the original variables
@@ -167,7 +168,8 @@ def _reference_velocity(qp, work=None) -> float:
 def with_body_form(ops, blocks: ContactBlocks):
     """The block passes' operands with the body form of their (scaled) blocks in buffers of
     `blocks`, where every contact has 3 rows on bodies of 6 dofs (3D) or 2 rows on bodies of
-    3 (2D) (_dual_block_kernels.body_layout); else ops unchanged (the column-index passes)."""
+    3 (2D) (_dual_block_kernels.body_layout), or m > 3 facet rows of eq. (16) on bodies of 6
+    (_dual_block_kernels.facet_layout); else ops unchanged (the column-index passes)."""
     rows, block, cols, block_start, col_start, row_start = ops[:6]
     contacts = row_start.shape[0] - 1
     pair = blocks.array("pair", 2 * contacts, np.int64).reshape(contacts, 2)
