@@ -407,20 +407,18 @@ def power_lipschitz(rows, block, cols, block_start, col_start, row_start, pair, 
 @njit(cache=True, inline="always", error_model="numpy")
 def _project(n, t1, t2, nr, mu):
     """Euclidean projection of (n, t1, t2) on {|t| <= mu n} (nr rows: 1 = the half line
-    n >= 0, 2 = the 2D cone with t2 = 0); inside points need no square root. mu = ORTHANT:
+    n >= 0, 2 = the 2D cone with t2 = 0). mu = ORTHANT:
     the contact's rows are polyhedral facets (eq. 16), each projected on n >= 0."""
     if mu == ORTHANT:
         return max(n, 0.0), max(t1, 0.0), max(t2, 0.0)
     if nr == 1 or mu <= 0.0:
         return (n if n > 0.0 else 0.0), 0.0, 0.0
-    tt = t1 * t1 + t2 * t2
-    if n >= 0.0 and tt <= mu * mu * n * n:
-        return n, t1, t2
-    t = np.sqrt(tt)
-    if mu * t <= -n:
-        return 0.0, 0.0, 0.0
-    nn = (n + mu * t) / (1.0 + mu * mu)
-    s = mu * nn / t
+    # selects, not branches, on where the point lies: a bed's contacts lie inside, on and
+    # below the cone in no order a branch predictor learns
+    t = np.sqrt(t1 * t1 + t2 * t2)
+    inside = t <= mu * n
+    nn = n if inside else max((n + mu * t) / (1.0 + mu * mu), 0.0)
+    s = 1.0 if inside else mu * nn / max(t, 1e-300)
     return nn, t1 * s, t2 * s
 
 
