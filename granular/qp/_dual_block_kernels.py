@@ -528,8 +528,9 @@ def scale_rows(block, block_start, row_start, scale, lower, lower_scaled, invers
     for c in range(row_start.shape[0] - 1):
         r0 = row_start[c]
         nr = row_start[c + 1] - r0
-        for p in range(block_start[c], block_start[c + 1]):
-            block[p] *= scale[r0 + (p - block_start[c]) % nr]
+        for p in range(block_start[c], block_start[c + 1], nr):     # column-major: a column
+            for i in range(nr):                                       # holds the nr rows
+                block[p + i] *= scale[r0 + i]
         for i in range(r0, r0 + nr):
             lower_scaled[i] = scale[i] * lower[i]
             inverse[i] = 1.0 / scale[i]

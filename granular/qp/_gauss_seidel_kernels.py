@@ -28,21 +28,28 @@ from numba import njit, prange
 
 # ---- per step: gather the blocks ----------------------------------------------------------
 @njit(cache=True, error_model="numpy")
-def block_widths(col_ptr, row_index, row_start, contact_of_row, last_col, width):
-    """width[c]: distinct columns of A that contact c's rows touch (columns are visited in
-    ascending order, so a repeat is always the last one seen)."""
+def block_widths(col_ptr, row_index, row_start, contact_of_row, width):
+    """width[c]: distinct columns of A that contact c's rows touch. A column's rows ascend,
+    so a contact's entries in it are one run (_contact_run): one lookup a run, not an entry."""
     n_contacts = row_start.shape[0] - 1
     for c in range(n_contacts):
         for r in range(row_start[c], row_start[c + 1]):
             contact_of_row[r] = c
-        last_col[c] = -1
         width[c] = 0
     for j in range(col_ptr.shape[0] - 1):
-        for p in range(col_ptr[j], col_ptr[j + 1]):
+        p = col_ptr[j]
+        while p < col_ptr[j + 1]:
             c = contact_of_row[row_index[p]]
-            if last_col[c] != j:
-                last_col[c] = j
-                width[c] += 1
+            width[c] += 1
+            p = _contact_run(row_index, p, col_ptr[j + 1], row_start[c + 1])
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _contact_run(row_index, p, end, row_end):
+    """The end of the run of entries from p on (in one column) whose rows are below row_end."""
+    while p < end and row_index[p] < row_end:
+        p += 1
+    return p
 
 
 @njit(cache=True, error_model="numpy")
@@ -60,25 +67,29 @@ def block_offsets(row_start, width, block_start, col_start, w_start):
 
 @njit(cache=True, error_model="numpy")
 def gather_blocks(col_ptr, row_index, values, row_start, contact_of_row, width, block_start,
-                  col_start, w_start, last_col, slot, block, cols, w, diagonal_tangent,
+                  col_start, w_start, slot, block, cols, w, diagonal_tangent,
                   local, exact, mu):
     """Fill B_c, its columns and W_c = B_c B_c^T; diagonal_tangent[c] = True when an exact
     cone block has W = diag(a, b, b) (the closed-form local solve applies)."""
     n_contacts = row_start.shape[0] - 1
     for c in range(n_contacts):
-        last_col[c] = -1
-        slot[c] = -1
-        for p in range(block_start[c], block_start[c + 1]):
-            block[p] = 0.0
+        slot[c] = 0
     for j in range(col_ptr.shape[0] - 1):
-        for p in range(col_ptr[j], col_ptr[j + 1]):
-            r = row_index[p]
-            c = contact_of_row[r]
-            if last_col[c] != j:
-                last_col[c] = j
-                slot[c] += 1
-                cols[col_start[c] + slot[c]] = j
-            block[block_start[c] + slot[c] * rows_of(row_start, c) + r - row_start[c]] = values[p]
+        p = col_ptr[j]
+        end = col_ptr[j + 1]
+        while p < end:      # one run of a contact's rows (block_widths), its block column j
+            c = contact_of_row[row_index[p]]
+            r0 = row_start[c]
+            rows = row_start[c + 1] - r0
+            cols[col_start[c] + slot[c]] = j
+            column = block_start[c] + slot[c] * rows
+            slot[c] += 1
+            for i in range(rows):
+                block[column + i] = 0.0
+            run_end = _contact_run(row_index, p, end, r0 + rows)
+            for e in range(p, run_end):
+                block[column + row_index[e] - r0] = values[e]
+            p = run_end
     for c in range(n_contacts):
         rows = row_start[c + 1] - row_start[c]
         wd = width[c]
@@ -122,11 +133,6 @@ def initial_velocity(block, cols, block_start, col_start, row_start, width, gamm
     for c in range(row_start.shape[0] - 1):
         _scatter(block, cols, block_start[c], col_start[c], width[c], row_start[c],
                  row_start[c + 1] - row_start[c], gamma, x)
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def rows_of(row_start, c):
-    return row_start[c + 1] - row_start[c]
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -32,10 +32,8 @@ class ContactBlocks:
         diagonal (W_c = diag(a, b, b) with friction)."""
         n_contacts = qp.row_start.shape[0] - 1
         contact_of_row = self.array("contact_of_row", qp.n_rows, np.int64)
-        last_col = self.array("last_col", n_contacts, np.int64)
         width = self.array("width", n_contacts, np.int64)
-        kernels.block_widths(qp.col_ptr, qp.row_index, qp.row_start, contact_of_row,
-                             last_col, width)
+        kernels.block_widths(qp.col_ptr, qp.row_index, qp.row_start, contact_of_row, width)
         block_start = self.array("block_start", n_contacts + 1, np.int64)
         col_start = self.array("col_start", n_contacts + 1, np.int64)
         w_start = self.array("w_start", n_contacts + 1, np.int64)
@@ -48,6 +46,6 @@ class ContactBlocks:
         local = self.array("local", 8 * n_contacts).reshape(n_contacts, 8)
         kernels.gather_blocks(qp.col_ptr, qp.row_index, qp.values, qp.row_start,
                               contact_of_row, width, block_start, col_start, w_start,
-                              last_col, slot, block, cols, w, diagonal, local, exact, mu)
+                              slot, block, cols, w, diagonal, local, exact, mu)
         return dict(block=block, cols=cols, w=w, local=local, block_start=block_start,
                     col_start=col_start, w_start=w_start, width=width, diagonal=diagonal)
