@@ -65,6 +65,29 @@ def block_offsets(row_start, width, block_start, col_start, w_start):
         w_start[c + 1] = w_start[c] + rows * rows
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _gram3(block, b0, width, w, w0):
+    """W = B B^T of a 3-row block (column-major, `width` columns at b0) into w[w0:w0 + 9]."""
+    s00 = s01 = s02 = s11 = s12 = s22 = 0.0
+    for m in range(width):
+        p = b0 + 3 * m
+        x0 = block[p]
+        x1 = block[p + 1]
+        x2 = block[p + 2]
+        s00 += x0 * x0
+        s01 += x0 * x1
+        s02 += x0 * x2
+        s11 += x1 * x1
+        s12 += x1 * x2
+        s22 += x2 * x2
+    w[w0] = s00
+    w[w0 + 1] = w[w0 + 3] = s01
+    w[w0 + 2] = w[w0 + 6] = s02
+    w[w0 + 4] = s11
+    w[w0 + 5] = w[w0 + 7] = s12
+    w[w0 + 8] = s22
+
+
 @njit(cache=True, error_model="numpy")
 def gather_blocks(col_ptr, row_index, values, row_start, contact_of_row, width, block_start,
                   col_start, w_start, slot, block, cols, w, diagonal_tangent,
@@ -94,13 +117,16 @@ def gather_blocks(col_ptr, row_index, values, row_start, contact_of_row, width, 
         rows = row_start[c + 1] - row_start[c]
         wd = width[c]
         b0 = block_start[c]
-        for i in range(rows):
-            for k in range(i, rows):
-                s = 0.0
-                for m in range(wd):
-                    s += block[b0 + m * rows + i] * block[b0 + m * rows + k]
-                w[w_start[c] + i * rows + k] = s
-                w[w_start[c] + k * rows + i] = s
+        if rows == 3:       # the exact cone in 3D: W_c's six sums in one pass over B_c
+            _gram3(block, b0, wd, w, w_start[c])
+        else:
+            for i in range(rows):
+                for k in range(i, rows):
+                    s = 0.0
+                    for m in range(wd):
+                        s += block[b0 + m * rows + i] * block[b0 + m * rows + k]
+                    w[w_start[c] + i * rows + k] = s
+                    w[w_start[c] + k * rows + i] = s
         diagonal_tangent[c] = False
         if exact and rows > 1 and mu[c] > 0.0:
             w0 = w_start[c]
