@@ -30,6 +30,12 @@ class SimulationError(RuntimeError):
     """A step could not be completed (unsolved QP under on_unsolved='raise', NaN state)."""
 
 
+def _speed_about_mean(velocity: np.ndarray) -> np.ndarray:
+    """|v_i - mean v| per body."""
+    spread = velocity - velocity.mean(axis=0)
+    return np.sqrt(np.einsum("ij,ij->i", spread, spread))
+
+
 def warm_start_data(keys, row_start, impulse, normal) -> dict:
     """A stepper's warm start as checkpoints keep it (warm_ + each name): the contacts' keys,
     row_start and impulses, and their normals, which turn the friction impulses into the
@@ -191,17 +197,33 @@ class Simulation:
 
     def body_margins(self, velocity_after=None) -> np.ndarray | None:
         """Per-body growth of the neighbor search's reach this step (adaptive_epsilon): the
-        distance the body can travel, h (|v_i| + h |g|), so every pair that could close within
-        the step is a candidate; the contact kernel then keeps those whose relative closing
-        speed can actually bring them within eps (a shaken bed moving as one keeps eps).
-        velocity_after: |v_i| the larger of the two velocities'. None when off."""
+        distance the body can travel relative to the bodies' mean motion, h (|v_i - v_mean| +
+        h |g|). A pair closes by at most h |v_i - v_j|, no more than the sum of its two
+        margins, so every pair that could close within the step is a candidate, and a bed
+        shaken or falling as one keeps small cells (to |v_i| alone the 2D quickstart's box,
+        at up to 9 m/s, made cells of a metre). The contact kernel keeps the candidates
+        whose closing speed can bring them within eps, and tests every body against the walls
+        on their relative velocity. velocity_after: the larger of the two velocities'
+        spreads. None when off."""
         if not self.settings.adaptive_epsilon or self.model.body_count == 0:
             return None
-        speed = np.sqrt(np.einsum("ij,ij->i", self.state.velocity, self.state.velocity))
+        speed = _speed_about_mean(self.state.velocity)
         if velocity_after is not None:
-            speed = np.maximum(speed, np.sqrt(np.einsum("ij,ij->i", velocity_after,
-                                                        velocity_after)))
+            speed = np.maximum(speed, _speed_about_mean(velocity_after))
         return self.step_size * (speed + self.step_size * self._gravity_magnitude)
+
+    def _reach(self, velocity_after=None) -> float:
+        """eps plus twice the largest travel of a body this step, h (|v_i| + h |g|) (of both
+        velocities): the widest eps-active range a contact with a still or moving boundary
+        can need (StepContext.reach, which the drum's contacts use)."""
+        if not self.settings.adaptive_epsilon or self.model.body_count == 0:
+            return self.epsilon
+        speed = np.sqrt(np.einsum("ij,ij->i", self.state.velocity, self.state.velocity)).max()
+        if velocity_after is not None:
+            speed = max(speed, np.sqrt(np.einsum("ij,ij->i", velocity_after,
+                                                 velocity_after)).max())
+        h = self.step_size
+        return self.epsilon + 2.0 * h * (float(speed) + h * self._gravity_magnitude)
 
     def _check_finite_state(self) -> None:
         state = self.state
@@ -362,8 +384,8 @@ class Simulation:
             model, state.position, self.epsilon, pair_start, pair_j, wall_point, wall_margin,
             state.velocity, wall_velocity, h if adaptive else 0.0,
             h * h * self._gravity_magnitude if adaptive else 0.0, velocity_after)
-        reach = self.epsilon + (2.0 * float(margin.max()) if adaptive else 0.0)
-        ctx = StepContext(t=state.time, step_size=h, state=state, reach=reach,
+        ctx = StepContext(t=state.time, step_size=h, state=state,
+                          reach=self._reach(velocity_after),
                           wall_velocity=wall_velocity)
         for effect in self._hooks["extra_contacts"]:
             contacts = effect.extra_contacts(ctx, contacts)
