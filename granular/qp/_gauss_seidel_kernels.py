@@ -91,9 +91,10 @@ def _gram3(block, b0, width, w, w0):
 @njit(cache=True, error_model="numpy")
 def gather_blocks(col_ptr, row_index, values, row_start, contact_of_row, width, block_start,
                   col_start, w_start, slot, block, cols, w, diagonal_tangent,
-                  local, exact, mu):
-    """Fill B_c, its columns and W_c = B_c B_c^T; diagonal_tangent[c] = True when an exact
-    cone block has W = diag(a, b, b) (the closed-form local solve applies)."""
+                  local, exact, mu, gram):
+    """Fill B_c, its columns and (gram) W_c = B_c B_c^T; diagonal_tangent[c] = True when an
+    exact cone block has W = diag(a, b, b) (the closed-form local solve applies). Without
+    gram, w and local are left as they were and diagonal_tangent is False."""
     n_contacts = row_start.shape[0] - 1
     for c in range(n_contacts):
         slot[c] = 0
@@ -113,6 +114,10 @@ def gather_blocks(col_ptr, row_index, values, row_start, contact_of_row, width, 
             for e in range(p, run_end):
                 block[column + row_index[e] - r0] = values[e]
             p = run_end
+    if not gram:
+        for c in range(n_contacts):
+            diagonal_tangent[c] = False
+        return
     for c in range(n_contacts):
         rows = row_start[c + 1] - row_start[c]
         wd = width[c]

@@ -26,10 +26,11 @@ class ContactBlocks:
             self._arrays[name] = have
         return have[:size]
 
-    def gather(self, qp, exact, mu) -> dict:
+    def gather(self, qp, exact, mu, gram: bool = True) -> dict:
         """The blocks of qp's contacts: block, cols, w (W_c), local (the closed-form
         constants of W_c = diag(a, b, b) blocks), block_start, col_start, w_start, width,
-        diagonal (W_c = diag(a, b, b) with friction)."""
+        diagonal (W_c = diag(a, b, b) with friction). gram=False leaves w and local unset
+        (diagonal all False): a solver that never reads W_c skips its m^2 sums a contact."""
         n_contacts = qp.row_start.shape[0] - 1
         contact_of_row = self.array("contact_of_row", qp.n_rows, np.int64)
         width = self.array("width", n_contacts, np.int64)
@@ -46,6 +47,7 @@ class ContactBlocks:
         local = self.array("local", 8 * n_contacts).reshape(n_contacts, 8)
         kernels.gather_blocks(qp.col_ptr, qp.row_index, qp.values, qp.row_start,
                               contact_of_row, width, block_start, col_start, w_start,
-                              slot, block, cols, w, diagonal, local, exact, mu)
+                              slot, block, cols, w, diagonal, local, exact, mu,
+                              gram)
         return dict(block=block, cols=cols, w=w, local=local, block_start=block_start,
                     col_start=col_start, w_start=w_start, width=width, diagonal=diagonal)

@@ -289,7 +289,7 @@ class DualSolver:
         (_dual_block_kernels.py); preconditioned: APGD on y = D^-1 gamma with each block's
         rows scaled by D_c and the cone widened to mu'. Same stopping rule as the CSC path."""
         s = self.settings
-        b = self._blocks.gather(qp, True, mu)
+        b = self._blocks.gather(qp, True, mu, gram=precondition)     # W_c: cone_scaling's
         sizes = np.diff(qp.row_start)
         rows = int(sizes[0]) if np.all(sizes == sizes[0]) else block_kernels.MIXED
         ops = (rows, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start,
