@@ -141,6 +141,7 @@ class Simulation:
         self._force = np.zeros(self.assembler.n_vars)
         self._walls_move = bool(np.any(model.walls.moving))
         self._static_wall_velocity = np.zeros((model.walls.count, model.dim))
+        self._wall_motion_at = (None,)
         self._gravity_magnitude = float(np.linalg.norm(model.gravity))
         self._previous_keys = np.zeros(0, np.int64)
         self._previous_row_start = np.zeros(1, np.int64)
@@ -362,11 +363,15 @@ class Simulation:
         return 2.0 * self.step_size * spread > self.epsilon
 
     def _wall_motion(self, t: float):
-        """The walls' points at t and their mean velocity over the step."""
+        """The walls' points at t and their mean velocity over the step (kept for t: a step's
+        search and its recheck both ask)."""
         walls = self.model.walls
         if not self._walls_move:
             return walls.point, self._static_wall_velocity
-        return walls.points_at(t), walls.step_velocity(t, self.step_size)
+        h = self.step_size
+        if self._wall_motion_at[0] != (t, h):
+            self._wall_motion_at = ((t, h), walls.points_at(t), walls.step_velocity(t, h))
+        return self._wall_motion_at[1:]
 
     def _find_contacts(self, finder, velocity_after=None, search=True):
         """The eps-active set of eq. (15), with the effects' extra contacts; the step's
