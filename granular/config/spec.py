@@ -206,7 +206,8 @@ RUN = Section("run", "Time stepping.", [
           "warn", choices=("warn", "raise")),
     Field("seed", "int", "seed of the random generators", 0, minimum=0),
     Field("adaptive_epsilon", "bool", "grow each body's reach by the distance it can travel "
-          "this step, h (|v| + h |g|), so no body tunnels (false: epsilon as given)", True),
+          "this step about the bodies' mean motion, h (|v - v_mean| + h |g|), so no body "
+          "tunnels (false: epsilon as given)", True),
     Field("recheck_contacts", "bool", "after the solve, look for the contacts the solved "
           "velocity closes too, and solve the step again with them if one would end it "
           "overlapping (adaptive_epsilon only): a bounce, or a push through a chain, changes "
