@@ -30,14 +30,14 @@ class SimulationError(RuntimeError):
     """A step could not be completed (unsolved QP under on_unsolved='raise', NaN state)."""
 
 
-def _speeds(velocity: np.ndarray) -> np.ndarray:
+def speeds(velocity: np.ndarray) -> np.ndarray:
     """|v_i| per body."""
     return np.sqrt(np.einsum("ij,ij->i", velocity, velocity))
 
 
 def _speed_about_mean(velocity: np.ndarray) -> np.ndarray:
     """|v_i - mean v| per body."""
-    return _speeds(velocity - velocity.mean(axis=0))
+    return speeds(velocity - velocity.mean(axis=0))
 
 
 def warm_start_data(keys, row_start, impulse, normal) -> dict:
@@ -223,9 +223,9 @@ class Simulation:
         can need (StepContext.reach, which the drum's contacts use)."""
         if not self.settings.adaptive_epsilon or self.model.body_count == 0:
             return self.epsilon
-        speed = _speeds(self.state.velocity).max()
+        speed = speeds(self.state.velocity).max()
         if velocity_after is not None:
-            speed = max(speed, _speeds(velocity_after).max())
+            speed = max(speed, speeds(velocity_after).max())
         h = self.step_size
         return self.epsilon + 2.0 * h * (float(speed) + h * self._gravity_magnitude)
 

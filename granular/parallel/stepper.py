@@ -36,7 +36,8 @@ from ..contact import ContactFinder, match_previous
 from ..contact.contacts import ContactSet
 from ..effects import StepContext, effects_for
 from ..integrate import _kernels as integrate_kernels
-from ..integrate.stepper import Simulation, SimulationError, StepStats, warm_start_data
+from ..integrate.stepper import (Simulation, SimulationError, StepStats, speeds,
+                                 warm_start_data)
 from ..model import Model
 from ..neighbor import CellList
 from ..qp import QPAssembler
@@ -171,8 +172,7 @@ class DistributedSimulation:
         if not self.settings.adaptive_epsilon:
             return None
         h = self.step_size
-        speed = np.sqrt(np.einsum("ij,ij->i", velocity, velocity))
-        return h * (speed + h * self._gravity_magnitude)
+        return h * (speeds(velocity) + h * self._gravity_magnitude)
 
     def reach(self) -> float:
         """The halo's width this step: 2 r_max + epsilon + twice the largest margin."""
