@@ -88,10 +88,11 @@ def pass_times(qp, warm_impulse, repeats):
     g = np.empty(qp.n_rows)
     work = (np.empty(qp.n_rows), np.empty(qp.n_rows), np.empty(qp.n_vars))
     out = {}
-    for label, kernels, threads in (("serial", bk.SERIAL, 1), ("parallel x1", bk.PARALLEL, 1),
-                                    ("parallel x2", bk.PARALLEL, 2)):
+    serial, parallel = bk.kernels(ops, 1), bk.kernels(ops, 2)
+    for label, kernels, threads in (("serial", serial, 1), ("parallel x1", parallel, 1),
+                                    ("parallel x2", parallel, 2)):
         numba.set_num_threads(threads)
-        chunks = threads if kernels is bk.PARALLEL else 1
+        chunks = threads if kernels is parallel else 1
         partial = np.empty((chunks, qp.n_vars))
         times = {
             "A^T gamma - q": best_seconds(lambda: kernels.transpose_times_minus(

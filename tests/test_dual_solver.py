@@ -201,8 +201,8 @@ def test_body_form_passes_match_the_column_passes(dim, dof):
     results = []
     for ops in ((*columns, *bk.NO_BODIES), (*columns, pair, body)):
         out_x, out_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
-        bk.SERIAL.transpose_times_minus(*ops, gamma, qp.q, out_x, np.empty((1, qp.n_vars)))
-        bk.SERIAL.times_minus(*ops, x, qp.lower, out_g)
+        bk.kernels(ops, 1).transpose_times_minus(*ops, gamma, qp.q, out_x, np.empty((1, qp.n_vars)))
+        bk.kernels(ops, 1).times_minus(*ops, x, qp.lower, out_g)
         results.append((out_x, out_g))
     csc_x, csc_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
     transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q, csc_x)
@@ -253,8 +253,8 @@ def test_facet_form_passes_match_the_csc():
     rng = np.random.default_rng(4)
     gamma, x = rng.normal(size=qp.n_rows), rng.normal(size=qp.n_vars)
     out_x, out_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
-    bk.SERIAL.transpose_times_minus(*ops, gamma, qp.q, out_x, np.empty((1, qp.n_vars)))
-    bk.SERIAL.times_minus(*ops, x, qp.lower, out_g)
+    bk.kernels(ops, 1).transpose_times_minus(*ops, gamma, qp.q, out_x, np.empty((1, qp.n_vars)))
+    bk.kernels(ops, 1).times_minus(*ops, x, qp.lower, out_g)
     csc_x, csc_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
     transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q, csc_x)
     times_minus(qp.col_ptr, qp.row_index, qp.values, x, qp.lower, csc_g)

@@ -34,7 +34,8 @@ def test_two_threads_give_the_one_thread_answer(dim, mixed, monkeypatch):
     one = DualSolver(tolerance=tolerance, threads=1).solve(qp, warm_x, np.zeros(qp.n_rows))
     two = DualSolver(tolerance=tolerance, threads=2).solve(qp, warm_x, np.zeros(qp.n_rows))
     assert numba.get_num_threads() == before
-    assert block_kernels.PARALLEL.apgd.signatures            # the parallel variant ran
+    form = block_kernels.COLUMNS if mixed else {2: block_kernels.BODY2, 3: block_kernels.BODY3}[dim]
+    assert block_kernels._variant(form, True).apgd.signatures     # the parallel variant ran
     assert one.solved and two.solved and one.iterations > 10
     for result in (one, two):
         assert contact_residuals(qp, result.x, result.impulse)["relative"] <= tolerance
@@ -46,8 +47,9 @@ def test_two_threads_give_the_one_thread_answer(dim, mixed, monkeypatch):
 def test_small_problems_stay_serial(monkeypatch):
     """Below PARALLEL_MIN_CONTACTS a solve with threads > 1 takes the serial kernels."""
     chosen = []
+    kernels = block_kernels.kernels
     monkeypatch.setattr(block_kernels, "kernels",
-                        lambda threads: chosen.append(threads) or block_kernels.SERIAL)
+                        lambda ops, threads: chosen.append(threads) or kernels(ops, threads))
     qp, warm_x, _, _ = captured_qp(3, cone="exact", n=60)
     assert qp.row_start.shape[0] - 1 < dual_solver.PARALLEL_MIN_CONTACTS
     chosen.clear()

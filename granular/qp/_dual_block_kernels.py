@@ -29,16 +29,18 @@ For spheres W_c = B_c B_c^T = diag(a, b, b), and d = W^(-1/2) makes every diagon
 identity (block Jacobi). The stopping residual is measured in the original variables (the
 common natural-map residual), so the scaling changes the path, not what "converged" means.
 
-Threads: every pass is written once with its loops over contacts or rows as `prange`
-(`_pass`) and compiled twice: as itself, where prange is a plain loop (`SERIAL`), and as a
-twin compiled with numba's parallel=True whose globals name the other passes' twins
-(`_PARALLEL_NAMESPACE`), where those loops are split over numba's threads (`PARALLEL`).
+Variants: every pass is written once, with its loops over contacts or rows as `prange` and
+its branches on the form (FORM, ROWS), and compiled per form and thread mode (`_variant`,
+`kernels`): serial, where prange is a plain loop, and parallel (numba's parallel=True),
+where those loops are split over numba's threads. A scene compiles the variants it calls.
 Only A^T gamma is not a loop of independent iterations (two contacts of one body add into
 its columns): in parallel each thread scatters its share of the contacts into its own row
 of `partial`, and a second loop over the columns sums the rows (a column-major gather does
 2.2x the scatter's work and a colouring starts the threads once per colour: docs/solvers.md,
-"Threads"). Both variants give the same iterates up to the order of the sums.
+"Threads"). A form's serial and parallel variants give the same iterates up to the order
+of the sums.
 """
+import functools
 import types
 from typing import NamedTuple
 
@@ -52,32 +54,38 @@ MIXED = 0      # `rows` when contacts differ in their number of rows (1, 2 or 3)
 ORTHANT = -1.0     # a contact's mu when its rows are polyhedral facets (eq. 16), not a cone
 
 
-_PASSES = []              # the Python functions of the passes, for their parallel twins
+_PASSES = []              # the Python functions of the passes, compiled per variant
+
+# The forms a problem's blocks come in (`form_of`). Every pass branches on FORM and ROWS,
+# constants of the variant it is compiled in (`_variant`), so each variant's machine code
+# holds its own form's loops only: numba drops the other branches before it types them.
+# (With the form a run-time argument every kernel compiled every form's loops, and a first
+# run spent ~20 s of its ~35 s compiling this module.)
+BODY3, BODY2, BODY_FACETS, COLUMNS3, COLUMNS2, COLUMN_FACETS, COLUMNS = range(7)
+FACET_ROWS = -1     # ROWS of the facet forms: m >= 4 rows of eq. (16) per contact
+_FORMS = {BODY3: ("body3", 3), BODY2: ("body2", 2), BODY_FACETS: ("body_facets", FACET_ROWS),
+          COLUMNS3: ("columns3", 3), COLUMNS2: ("columns2", 2),
+          COLUMN_FACETS: ("column_facets", FACET_ROWS), COLUMNS: ("columns", MIXED)}
+FORM = ROWS = None        # each variant's namespace sets them
 
 
 def _pass(function):
-    """A pass or kernel: compiled serial under its own name; `_parallel` compiles its twin."""
+    """A pass or kernel: kept as Python, compiled in each variant (`_variant`)."""
     _PASSES.append(function)
-    return njit(cache=True, error_model="numpy")(function)
+    return function
 
 
-def _parallel(namespace):
-    """The parallel twins of every pass, in `namespace` (a copy of this module's globals):
-    each is named <name>_parallel, so numba's cache (keyed by the qualified name) keeps it
-    apart from the serial one, and its calls of other passes resolve to their twins. (Inlining
-    the passes into the kernels instead, inline="always", made the serial apgd compile in
-    49 s instead of 3.)"""
-    for function in _PASSES:
-        twin = types.FunctionType(function.__code__, namespace,
-                                  function.__name__ + "_parallel", function.__defaults__,
-                                  function.__closure__)
-        twin.__qualname__ = twin.__name__
-        twin.__doc__ = function.__doc__
-        # parallel=True only where there is a prange to split (numba warns otherwise)
-        namespace[function.__name__] = njit(cache=True, error_model="numpy",
-                                            parallel="prange" in function.__code__.co_names
-                                            )(twin)
-    return namespace
+def form_of(rows: int, pair: np.ndarray) -> int:
+    """The form of the operands (rows, ..., pair, body): the body form (pair not empty,
+    body_layout or facet_layout) or the column-index one, by the contacts' rows."""
+    bodies = pair.shape[0] > 0
+    if rows == 3:
+        return BODY3 if bodies else COLUMNS3
+    if rows == 2:
+        return BODY2 if bodies else COLUMNS2
+    if rows > 3:
+        return BODY_FACETS if bodies else COLUMN_FACETS
+    return COLUMNS
 
 
 # ---- operator passes ----------------------------------------------------------------------
@@ -212,11 +220,11 @@ def _body_times3(body, pair, c, x):
 def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, lo, hi, gamma,
              out):
     """out[cols_c] += B_c^T gamma_c for the contacts lo..hi-1."""
-    if pair.shape[0] > 0 and rows == 3:
+    if FORM == BODY3:
         for c in range(lo, hi):
             _body_scatter3(body, pair, c, gamma[3 * c], gamma[3 * c + 1], gamma[3 * c + 2],
                            out)
-    elif pair.shape[0] > 0 and rows == 2:        # 2D: two rows, three dofs a side
+    elif FORM == BODY2:        # 2D: two rows, three dofs a side
         for c in range(lo, hi):
             g0 = gamma[2 * c]
             g1 = gamma[2 * c + 1]
@@ -226,7 +234,7 @@ def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, l
                 p = 12 * c + 2 * m
                 out[a + m] += body[p] * g0 + body[p + 1] * g1
                 out[b + m] += body[p + 6] * g0 + body[p + 7] * g1
-    elif pair.shape[0] > 0:        # 3D facets (facet_layout): B_c^T (C^T gamma_c)
+    elif FORM == BODY_FACETS:        # 3D facets (facet_layout): B_c^T (C^T gamma_c)
         cos, sin = _facet_angles(rows)
         for c in range(lo, hi):
             g0 = 0.0
@@ -238,7 +246,7 @@ def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, l
                 g1 += cos[k] * gk
                 g2 += sin[k] * gk
             _body_scatter3(body, pair, c, g0, g1, g2, out)
-    elif rows == 3:
+    elif FORM == COLUMNS3:
         for c in range(lo, hi):
             g0 = gamma[3 * c]
             g1 = gamma[3 * c + 1]
@@ -246,7 +254,7 @@ def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, l
             for m in range(col_start[c], col_start[c + 1]):
                 p = 3 * m
                 out[cols[m]] += block[p] * g0 + block[p + 1] * g1 + block[p + 2] * g2
-    elif rows == 2:
+    elif FORM == COLUMNS2:
         for c in range(lo, hi):
             g0 = gamma[2 * c]
             g1 = gamma[2 * c + 1]
@@ -302,13 +310,13 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, bod
     form's 3D and 2D loops are written apart for the same reason: one loop over `dof` and
     `rows` made the 2D gather 2.6x slower, 8.8 -> 23 ns per contact)."""
     n_contacts = row_start.shape[0] - 1
-    if pair.shape[0] > 0 and rows == 3:
+    if FORM == BODY3:
         for c in prange(n_contacts):
             y0, y1, y2 = _body_times3(body, pair, c, x)
             g[3 * c] = y0 - lower[3 * c]
             g[3 * c + 1] = y1 - lower[3 * c + 1]
             g[3 * c + 2] = y2 - lower[3 * c + 2]
-    elif pair.shape[0] > 0 and rows == 2:        # 2D
+    elif FORM == BODY2:        # 2D
         for c in prange(n_contacts):
             y0 = -lower[2 * c]
             y1 = -lower[2 * c + 1]
@@ -322,14 +330,14 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, bod
                 y1 += body[p + 1] * xa + body[p + 7] * xb
             g[2 * c] = y0
             g[2 * c + 1] = y1
-    elif pair.shape[0] > 0:        # 3D facets (facet_layout): C (B_c x) - l
+    elif FORM == BODY_FACETS:        # 3D facets (facet_layout): C (B_c x) - l
         cos, sin = _facet_angles(rows)
         for c in prange(n_contacts):
             y0, y1, y2 = _body_times3(body, pair, c, x)
             for k in range(rows):
                 r = rows * c + k
                 g[r] = y0 + cos[k] * y1 + sin[k] * y2 - lower[r]
-    elif rows == 3:
+    elif FORM == COLUMNS3:
         for c in prange(n_contacts):
             c0 = col_start[c]
             y0, y1, y2 = _block_times3(block, cols, 3 * c0, c0, col_start[c + 1] - c0, x,
@@ -337,7 +345,7 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, bod
             g[3 * c] = y0
             g[3 * c + 1] = y1
             g[3 * c + 2] = y2
-    elif rows == 2:
+    elif FORM == COLUMNS2:
         for c in prange(n_contacts):
             y0 = -lower[2 * c]
             y1 = -lower[2 * c + 1]
@@ -439,7 +447,7 @@ def _set(v, r0, nr, a, b, c):
 @_pass
 def _project_all(rows, gamma, row_start, mu):
     """gamma = P_K(gamma) in place, per contact block (rows > 3: facet rows, each >= 0)."""
-    if rows > 3:
+    if ROWS == FACET_ROWS:
         for i in prange(gamma.shape[0]):
             gamma[i] = max(gamma[i], 0.0)
         return
@@ -476,15 +484,15 @@ def _residual(rows, y, g_scaled, row_start, mu, scale, inverse, omega):
     stopping measure (_dual_kernels.natural_map_residual). rows = 3: every contact has three
     rows, a loop the compiler specialises (a third of the pass's time on the 3D bed)."""
     worst = 0.0
-    if rows == 3:
+    if ROWS == 3:
         for c in prange(row_start.shape[0] - 1):
             worst = max(worst, _residual_term(y, g_scaled, 3 * c, 3, mu[c], scale, inverse,
                                               omega))
-    elif rows == 2:
+    elif ROWS == 2:
         for c in prange(row_start.shape[0] - 1):
             worst = max(worst, _residual_term(y, g_scaled, 2 * c, 2, mu[c], scale, inverse,
                                               omega))
-    elif rows > 3:      # facet rows, per row as the CSC path's polyhedral measure
+    elif ROWS == FACET_ROWS:      # facet rows, per row as the CSC path's polyhedral measure
         for i in prange(y.shape[0]):
             a = y[i] * scale[i]
             d = a - max(a - omega * g_scaled[i] * inverse[i], 0.0)
@@ -550,13 +558,13 @@ def _step_term(y, g_y, step, r0, nr, mu, candidate):
 def _step(rows, y, g_y, step, row_start, mu, candidate):
     """candidate = P_K(y - step g_y); returns |candidate - y|^2 (rows = 3: as _residual)."""
     quadratic = 0.0
-    if rows == 3:
+    if ROWS == 3:
         for c in prange(row_start.shape[0] - 1):
             quadratic += _step_term(y, g_y, step, 3 * c, 3, mu[c], candidate)
-    elif rows == 2:
+    elif ROWS == 2:
         for c in prange(row_start.shape[0] - 1):
             quadratic += _step_term(y, g_y, step, 2 * c, 2, mu[c], candidate)
-    elif rows > 3:      # facet rows (eq. 16), each kept >= 0
+    elif ROWS == FACET_ROWS:      # facet rows (eq. 16), each kept >= 0
         for i in prange(y.shape[0]):
             p = max(y[i] - step * g_y[i], 0.0)
             candidate[i] = p
@@ -660,12 +668,32 @@ class Kernels(NamedTuple):
     apgd: object
 
 
-_PARALLEL_NAMESPACE = _parallel(dict(globals()))
-SERIAL, PARALLEL = (Kernels(*(namespace[name] for name in (
-    "_transpose_times_minus", "_times_minus", "power_lipschitz", "apgd")))
-    for namespace in (globals(), _PARALLEL_NAMESPACE))
+@functools.cache
+def _variant(form: int, parallel: bool) -> Kernels:
+    """Every pass compiled for one form, serial or parallel, in a namespace of its own (a copy
+    of this module's globals with FORM and ROWS set), where the passes' calls of each other
+    resolve to the variant's own. Each is named <name>_<form>[_parallel], so numba's cache
+    (keyed by the qualified name) keeps the variants apart. Serial: prange is a plain loop;
+    parallel: numba's parallel=True splits the prange loops over its threads. (Inlining the
+    passes into the kernels instead, inline="always", made the serial apgd compile in 49 s
+    instead of 3.)"""
+    name, rows = _FORMS[form]
+    namespace = dict(globals(), FORM=form, ROWS=rows)
+    suffix = f"_{name}_parallel" if parallel else f"_{name}"
+    for function in _PASSES:
+        twin = types.FunctionType(function.__code__, namespace, function.__name__ + suffix,
+                                  function.__defaults__, function.__closure__)
+        twin.__qualname__ = twin.__name__
+        twin.__doc__ = function.__doc__
+        # parallel=True only where there is a prange to split (numba warns otherwise)
+        namespace[function.__name__] = njit(
+            cache=True, error_model="numpy",
+            parallel=parallel and "prange" in function.__code__.co_names)(twin)
+    return Kernels(*(namespace[name] for name in (
+        "_transpose_times_minus", "_times_minus", "power_lipschitz", "apgd")))
 
 
-def kernels(threads: int) -> Kernels:
-    """The variant for `threads` numba threads: SERIAL for one."""
-    return PARALLEL if threads > 1 else SERIAL
+def kernels(ops: tuple, threads: int) -> Kernels:
+    """The kernels for operands ops = (rows, block, cols, block_start, col_start, row_start,
+    pair, body) on `threads` numba threads (one: the serial variant)."""
+    return _variant(form_of(ops[0], ops[6]), threads > 1)

@@ -30,7 +30,7 @@ is SolveResult.residual, the measure every solver reports (qp/solver.py). (The G
 solver's local measure over v_load was tried here and not kept: docs/solvers.md.)
 
 Threads (`threads`, config `run.solver.threads`): above one, the block form's kernels run in
-their parallel variant (_dual_block_kernels.PARALLEL) on that many of numba's threads, set
+their parallel variant (_dual_block_kernels.kernels) on that many of numba's threads, set
 for the solve and restored after; problems under PARALLEL_MIN_CONTACTS contacts keep the
 serial kernels, where starting the threads costs more than they save (docs/solvers.md,
 "Threads"). The default is one: on a machine whose cores are busy with other work a
@@ -295,21 +295,18 @@ class DualSolver:
         ops = (rows, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start,
                *block_kernels.NO_BODIES)
         threads = s.threads if sizes.shape[0] >= PARALLEL_MIN_CONTACTS else 1
-        kernels_ = block_kernels.kernels(threads)
         partial = self._blocks.array("partial", threads * qp.n_vars).reshape(threads, qp.n_vars)
-        solve = (qp, mu, gamma, w, b, ops, kernels_, partial, precondition)
+        solve = (qp, mu, gamma, w, b, ops, threads, partial, precondition)
         if threads == 1:    # the serial kernels: numba's threads stay as they are, unstarted
             return self._solve_blocks_on(*solve)
         with numba_threads(threads):
             return self._solve_blocks_on(*solve)
 
-    def _solve_blocks_on(self, qp, mu, gamma, w, b, ops, kernels_, partial, precondition):
+    def _solve_blocks_on(self, qp, mu, gamma, w, b, ops, threads, partial, precondition):
         s = self.settings
         cone = not np.any(mu == block_kernels.ORTHANT)
         omega = residual_scale_omega(qp, w["work"])
         v_ref = _reference_velocity(qp, w["work"])
-        kernels_.transpose_times_minus(*ops, gamma, qp.q, w["x"], partial)
-        scale_warm_start(qp, gamma, w["x"])
         scale = self._blocks.array("scale", qp.n_rows)
         inverse = self._blocks.array("inverse", qp.n_rows)
         if precondition:
@@ -325,6 +322,11 @@ class DualSolver:
             inverse[:] = 1.0
             lower, cone_mu, form = qp.lower, mu, ("blocks" if cone else "blocks, polyhedral")
         ops = with_body_form(ops, self._blocks)
+        kernels_ = block_kernels.kernels(ops, threads)
+        # (D B)^T (D^-1 gamma) = B^T gamma and (D l).(D^-1 gamma) = l.gamma: the warm start's
+        # best multiple (scale_warm_start) is the same in the scaled variables
+        kernels_.transpose_times_minus(*ops, gamma, qp.q, w["x"], partial)
+        kernels.warm_start_scale(qp.q, w["x"], lower, gamma)
 
         def estimate():
             return kernels_.power_lipschitz(*ops, s.power_iterations, w["work"], w["work2"],
