@@ -337,7 +337,9 @@ class Simulation:
         within the step (a bounce, a push through a chain), and a pair it then closes overlaps
         by up to h times that speed before the next step sees it."""
         model = self.model
-        after = v_new.reshape(model.body_count, model.dof_per_body)[:, :model.dim]
+        # contiguous, as the search's own velocities are: one compiled build_contacts, not two
+        after = np.ascontiguousarray(
+            v_new.reshape(model.body_count, model.dof_per_body)[:, :model.dim])
         ctx, found = self._find_contacts(finder, after,
                                          self._pairs_may_close(after - self.state.velocity))
         union = merge_kept(contacts, found, model.walls.count)
