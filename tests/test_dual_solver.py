@@ -187,6 +187,7 @@ def test_body_form_passes_match_the_column_passes(dim, dof):
     from granular.qp import _dual_block_kernels as bk
     from granular.qp._dual_kernels import times_minus, transpose_times_minus
     from granular.qp.blocks import ContactBlocks
+    from granular.qp.dual_solver import with_body_form
     qp, warm_x, _, _ = captured_qp(dim, cone="exact", n=120)
     rows = dim
     contacts = qp.row_start.shape[0] - 1
@@ -196,10 +197,12 @@ def test_body_form_passes_match_the_column_passes(dim, dof):
     assert bk.body_layout(rows, dof, b["cols"], b["col_start"], b["block"], pair, body)
     assert np.any(pair[:, 1] == pair[:, 0]) and np.any(pair[:, 1] != pair[:, 0])  # walls, pairs
     columns = (rows, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start)
+    laid = with_body_form((*columns, *bk.NO_BODIES), ContactBlocks())   # 3D: the sphere form
+    assert laid[7].shape[0] == {2: 12, 3: 15}[dim] * contacts
     rng = np.random.default_rng(3)
     gamma, x = rng.normal(size=qp.n_rows), rng.normal(size=qp.n_vars)
     results = []
-    for ops in ((*columns, *bk.NO_BODIES), (*columns, pair, body)):
+    for ops in ((*columns, *bk.NO_BODIES), laid):
         out_x, out_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
         bk.kernels(ops, 1).transpose_times_minus(*ops, gamma, qp.q, out_x, np.empty((1, qp.n_vars)))
         bk.kernels(ops, 1).times_minus(*ops, x, qp.lower, out_g)
@@ -216,6 +219,32 @@ def test_body_form_passes_match_the_column_passes(dim, dof):
     assert not bk.body_layout(rows, dof, shuffled, b["col_start"], b["block"], pair, body)
     if dim == 3:
         assert not bk.body_layout(2, 3, b["cols"], b["col_start"], b["block"], pair, body)
+
+
+def test_sphere_form_refuses_blocks_that_are_not_spheres():
+    """The sphere form holds a block as F, n and three scalars because a sphere's lever arm
+    lies along its normal; a block whose angular entries say otherwise (one changed by 1e-6
+    of the largest) is refused, and with_body_form then keeps the column passes."""
+    from granular.qp import _dual_block_kernels as bk
+    from granular.qp.blocks import ContactBlocks
+    from granular.qp.dual_solver import with_body_form
+    qp, _, _, _ = captured_qp(3, cone="exact", n=120)
+    contacts = qp.row_start.shape[0] - 1
+    b = ContactBlocks().gather(qp, True, np.ascontiguousarray(qp.mu[:contacts]))
+    pair = np.empty((contacts, 2), np.int64)
+    body = np.empty(36 * contacts)
+    assert bk.body_layout(3, 6, b["cols"], b["col_start"], b["block"], pair, body)
+    sphere = np.empty(15 * contacts)
+    assert bk.sphere_layout(body, pair, sphere)
+    bent = body.copy()
+    bent[36 * 7 + 9 + 3 * 1 + 2] += 1e-6 * np.abs(body).max()  # side a, angular dof 1, row t2
+    assert not bk.sphere_layout(bent, pair, sphere)
+    columns = (3, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start,
+               *bk.NO_BODIES)
+    bent_block = b["block"].copy()
+    bent_block[3 * (b["col_start"][7] + 4) + 2] += 1e-6 * np.abs(b["block"]).max()
+    ops = with_body_form((3, bent_block, *columns[2:]), ContactBlocks())
+    assert bk.form_of(ops[0], ops[6]) == bk.COLUMNS3
 
 
 def test_polyhedral_rows_on_blocks_are_the_csc_iteration():
@@ -235,8 +264,8 @@ def test_polyhedral_rows_on_blocks_are_the_csc_iteration():
 
 def test_facet_form_passes_match_the_csc():
     """3D polyhedral contacts (eq. 16, m = 8 facet rows each) in the facet form: each block
-    is kept as the 3 x 12 block of [n; mu t1; mu t2] it is made of, and A^T gamma - q and
-    A x - l through it are the CSC's. A block whose rows are not such facets (one entry
+    is kept as the 3 x 12 block of [n; mu t1; mu t2] it is made of (in the sphere form), and
+    A^T gamma - q and A x - l through it are the CSC's. A block whose rows are not such facets (one entry
     changed) is refused, so it keeps the column passes."""
     from granular.qp import _dual_block_kernels as bk
     from granular.qp._dual_kernels import times_minus, transpose_times_minus
@@ -249,7 +278,9 @@ def test_facet_form_passes_match_the_csc():
     pair = np.empty((contacts, 2), np.int64)
     body = np.empty(36 * contacts)
     assert bk.facet_layout(8, b["cols"], b["col_start"], b["block"], pair, body)
-    ops = (8, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start, pair, body)
+    sphere = np.empty(15 * contacts)
+    assert bk.sphere_layout(body, pair, sphere)
+    ops = (8, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start, pair, sphere)
     rng = np.random.default_rng(4)
     gamma, x = rng.normal(size=qp.n_rows), rng.normal(size=qp.n_vars)
     out_x, out_g = np.empty(qp.n_vars), np.empty(qp.n_rows)

@@ -16,11 +16,14 @@ six consecutive dofs (every 3D scene: a wall or fixed body has none), `body_layo
 contact with one body has zeros for its second side, which names the first one's columns),
 and the operator passes loop over exactly two six-column groups with contiguous loads:
 A^T gamma 1.5-1.8x, A x 1.6-2.7x faster per contact than over twelve column indices on the
-captured 1000-sphere bed (docs/solvers.md). 2D (two rows on bodies of three dofs) has its own
-2 x 6 layout. 3D polyhedral contacts of m facet rows (eq. 16) keep the 3 x 12 block of
-[n; mu t1; mu t2] their rows are made of (`facet_layout`): a pass maps a contact's m
-multipliers onto it and back with the facets' cos and sin, so it reads 36 numbers a contact,
-not 12 m. Elsewhere `pair` is empty (NO_BODIES) and the passes take the column-index loops.
+captured 1000-sphere bed (docs/solvers.md). The passes read it in the sphere form
+(`sphere_layout`): a sphere's block is its 3 x 3 linear block F, its normal and three
+scalars, 15 numbers instead of 36 (each pass 1.3x faster on the bed). 2D (two rows on bodies
+of three dofs) has its own 2 x 6 layout. 3D polyhedral contacts of m facet rows (eq. 16) keep
+the 3 x 12 block of [n; mu t1; mu t2] their rows are made of (`facet_layout`), in the sphere
+form too: a pass maps a contact's m multipliers onto it and back with the facets' cos and
+sin, so it reads 15 numbers a contact, not 12 m. Elsewhere (a block of another form) `pair`
+is empty (NO_BODIES) and the passes take the column-index loops.
 
 Preconditioning keeps the cone: gamma_c = D_c y_c with D_c = diag(d_n, d_t, d_t) maps the
 Coulomb cone of mu onto the one of mu' = mu d_n / d_t (`cone_scaling`), so APGD runs on y with
@@ -188,32 +191,124 @@ def facet_layout(facets, cols, col_start, block, pair, body):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _body_scatter3(body, pair, c, g0, g1, g2, out):
-    """out += B_c^T (g0, g1, g2) for contact c's 3 x 12 block in the 3D body layout."""
-    a = pair[c, 0]
-    b = pair[c, 1]
-    for m in range(6):
-        p = 36 * c + 3 * m
-        out[a + m] += body[p] * g0 + body[p + 1] * g1 + body[p + 2] * g2
-        out[b + m] += body[p + 18] * g0 + body[p + 19] * g1 + body[p + 20] * g2
+def _multiple_of(body, p, basis, b0):
+    """The least-squares multiple s of the 3 x 3 basis[b0:b0 + 9] (row by row) that fits the
+    3 x 3 part of a body-form block at body[p:] (column by column), its misfit |part - s
+    basis|^2, |part|^2 and |basis|^2."""
+    dot = 0.0
+    basis_size = 0.0
+    for k in range(9):
+        v = basis[b0 + k]
+        dot += body[p + 3 * (k % 3) + k // 3] * v
+        basis_size += v * v
+    s = dot / basis_size if basis_size > 0.0 else 0.0
+    misfit = 0.0
+    size = 0.0
+    for k in range(9):
+        e = body[p + 3 * (k % 3) + k // 3]
+        misfit += (e - s * basis[b0 + k]) ** 2
+        size += e * e
+    return s, misfit, size, basis_size
+
+
+@njit(cache=True, error_model="numpy")
+def sphere_layout(body, pair, sphere):
+    """The sphere form of 3D blocks in body_layout's (or facet_layout's) 3 x 12 layout: 15
+    numbers a contact instead of 36. A sphere's lever arm lies along the normal, so
+    (qp/_kernels.exact_row) the angular entries of a row u are -R n x u: with F the 3 x 3 block
+    of side a's linear dofs (rows [n; t1; t2] as scaled), side b's linear block is beta F and
+    the angular ones alpha_a n x F_i, alpha_b n x F_i (row by row), so B_c x = F u with
+    u = v_a + beta v_b + (alpha_a w_a + alpha_b w_b) x n, and B_c^T g adds w = F^T g, alpha n x w
+    and beta w. sphere[15 c:] = F row by row, the unit n, beta, alpha_a, alpha_b. Returns
+    False (sphere unusable) where a contact's block differs from that form by more than 1e-12
+    of its norm, or its first row has no linear part."""
+    nxf = np.empty(9)         # n x F_i, row by row
+    for c in range(pair.shape[0]):
+        p = 36 * c
+        at = 15 * c
+        for i in range(3):
+            for m in range(3):
+                sphere[at + 3 * i + m] = body[p + 3 * m + i]
+        norm = np.sqrt(sphere[at] ** 2 + sphere[at + 1] ** 2 + sphere[at + 2] ** 2)
+        if norm == 0.0:
+            return False
+        n0 = sphere[at] / norm
+        n1 = sphere[at + 1] / norm
+        n2 = sphere[at + 2] / norm
+        for i in range(3):
+            f0 = sphere[at + 3 * i]
+            f1 = sphere[at + 3 * i + 1]
+            f2 = sphere[at + 3 * i + 2]
+            nxf[3 * i] = n1 * f2 - n2 * f1
+            nxf[3 * i + 1] = n2 * f0 - n0 * f2
+            nxf[3 * i + 2] = n0 * f1 - n1 * f0
+        beta, misfit_b, size_b, size_f = _multiple_of(body, p + 18, sphere, at)
+        alpha_a, misfit_wa, size_wa, _ = _multiple_of(body, p + 9, nxf, 0)
+        alpha_b, misfit_wb, size_wb, _ = _multiple_of(body, p + 27, nxf, 0)
+        if misfit_b + misfit_wa + misfit_wb > 1e-24 * (size_f + size_b + size_wa + size_wb):
+            return False
+        sphere[at + 9] = n0
+        sphere[at + 10] = n1
+        sphere[at + 11] = n2
+        sphere[at + 12] = beta
+        sphere[at + 13] = alpha_a
+        sphere[at + 14] = alpha_b
+    return True
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _body_times3(body, pair, c, x):
-    """B_c x for contact c's 3 x 12 block in the 3D body layout."""
+def _sphere_scatter3(sphere, pair, c, g0, g1, g2, out):
+    """out += B_c^T (g0, g1, g2) for contact c in the sphere form (sphere_layout)."""
+    p = 15 * c
+    w0 = sphere[p] * g0 + sphere[p + 3] * g1 + sphere[p + 6] * g2
+    w1 = sphere[p + 1] * g0 + sphere[p + 4] * g1 + sphere[p + 7] * g2
+    w2 = sphere[p + 2] * g0 + sphere[p + 5] * g1 + sphere[p + 8] * g2
+    n0 = sphere[p + 9]
+    n1 = sphere[p + 10]
+    n2 = sphere[p + 11]
+    c0 = n1 * w2 - n2 * w1
+    c1 = n2 * w0 - n0 * w2
+    c2 = n0 * w1 - n1 * w0
+    beta = sphere[p + 12]
+    alpha_a = sphere[p + 13]
+    alpha_b = sphere[p + 14]
     a = pair[c, 0]
     b = pair[c, 1]
-    y0 = 0.0
-    y1 = 0.0
-    y2 = 0.0
-    for m in range(6):
-        p = 36 * c + 3 * m
-        xa = x[a + m]
-        xb = x[b + m]
-        y0 += body[p] * xa + body[p + 18] * xb
-        y1 += body[p + 1] * xa + body[p + 19] * xb
-        y2 += body[p + 2] * xa + body[p + 20] * xb
-    return y0, y1, y2
+    out[a] += w0
+    out[a + 1] += w1
+    out[a + 2] += w2
+    out[a + 3] += alpha_a * c0
+    out[a + 4] += alpha_a * c1
+    out[a + 5] += alpha_a * c2
+    out[b] += beta * w0
+    out[b + 1] += beta * w1
+    out[b + 2] += beta * w2
+    out[b + 3] += alpha_b * c0
+    out[b + 4] += alpha_b * c1
+    out[b + 5] += alpha_b * c2
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _sphere_times3(sphere, pair, c, x):
+    """B_c x for contact c in the sphere form (sphere_layout)."""
+    p = 15 * c
+    a = pair[c, 0]
+    b = pair[c, 1]
+    beta = sphere[p + 12]
+    alpha_a = sphere[p + 13]
+    alpha_b = sphere[p + 14]
+    o0 = alpha_a * x[a + 3] + alpha_b * x[b + 3]
+    o1 = alpha_a * x[a + 4] + alpha_b * x[b + 4]
+    o2 = alpha_a * x[a + 5] + alpha_b * x[b + 5]
+    n0 = sphere[p + 9]
+    n1 = sphere[p + 10]
+    n2 = sphere[p + 11]
+    u0 = x[a] + beta * x[b] + o1 * n2 - o2 * n1
+    u1 = x[a + 1] + beta * x[b + 1] + o2 * n0 - o0 * n2
+    u2 = x[a + 2] + beta * x[b + 2] + o0 * n1 - o1 * n0
+    return (sphere[p] * u0 + sphere[p + 1] * u1 + sphere[p + 2] * u2,
+            sphere[p + 3] * u0 + sphere[p + 4] * u1 + sphere[p + 5] * u2,
+            sphere[p + 6] * u0 + sphere[p + 7] * u1 + sphere[p + 8] * u2)
 
 
 @_pass
@@ -222,7 +317,7 @@ def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, l
     """out[cols_c] += B_c^T gamma_c for the contacts lo..hi-1."""
     if FORM == BODY3:
         for c in range(lo, hi):
-            _body_scatter3(body, pair, c, gamma[3 * c], gamma[3 * c + 1], gamma[3 * c + 2],
+            _sphere_scatter3(body, pair, c, gamma[3 * c], gamma[3 * c + 1], gamma[3 * c + 2],
                            out)
     elif FORM == BODY2:        # 2D: two rows, three dofs a side
         for c in range(lo, hi):
@@ -245,7 +340,7 @@ def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, l
                 g0 += gk
                 g1 += cos[k] * gk
                 g2 += sin[k] * gk
-            _body_scatter3(body, pair, c, g0, g1, g2, out)
+            _sphere_scatter3(body, pair, c, g0, g1, g2, out)
     elif FORM == COLUMNS3:
         for c in range(lo, hi):
             g0 = gamma[3 * c]
@@ -312,7 +407,7 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, bod
     n_contacts = row_start.shape[0] - 1
     if FORM == BODY3:
         for c in prange(n_contacts):
-            y0, y1, y2 = _body_times3(body, pair, c, x)
+            y0, y1, y2 = _sphere_times3(body, pair, c, x)
             g[3 * c] = y0 - lower[3 * c]
             g[3 * c + 1] = y1 - lower[3 * c + 1]
             g[3 * c + 2] = y2 - lower[3 * c + 2]
@@ -333,7 +428,7 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, bod
     elif FORM == BODY_FACETS:        # 3D facets (facet_layout): C (B_c x) - l
         cos, sin = _facet_angles(rows)
         for c in prange(n_contacts):
-            y0, y1, y2 = _body_times3(body, pair, c, x)
+            y0, y1, y2 = _sphere_times3(body, pair, c, x)
             for k in range(rows):
                 r = rows * c + k
                 g[r] = y0 + cos[k] * y1 + sin[k] * y2 - lower[r]

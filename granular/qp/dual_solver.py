@@ -167,23 +167,28 @@ def _reference_velocity(qp, work=None) -> float:
 
 def with_body_form(ops, blocks: ContactBlocks):
     """The block passes' operands with the body form of their (scaled) blocks in buffers of
-    `blocks`, where every contact has 3 rows on bodies of 6 dofs (3D) or 2 rows on bodies of
-    3 (2D) (_dual_block_kernels.body_layout), or m > 3 facet rows of eq. (16) on bodies of 6
-    (_dual_block_kernels.facet_layout); else ops unchanged (the column-index passes)."""
+    `blocks`, where every contact has 2 rows on bodies of 3 dofs (2D,
+    _dual_block_kernels.body_layout), or 3 rows (body_layout) or m > 3 facet rows of eq. (16)
+    (facet_layout) on bodies of 6 whose blocks are spheres' (3D: then in the sphere form,
+    sphere_layout); else ops unchanged (the column-index passes)."""
     rows, block, cols, block_start, col_start, row_start = ops[:6]
     contacts = row_start.shape[0] - 1
     pair = blocks.array("pair", 2 * contacts, np.int64).reshape(contacts, 2)
-    if rows > 3:        # 3D polyhedral facets: the 3 x 12 blocks they are made of
-        body = blocks.array("body", 36 * contacts)
-        laid = block_kernels.facet_layout(rows, cols, col_start, block, pair, body)
+    if rows == 2:
+        body = blocks.array("body", 12 * contacts)
+        laid = block_kernels.body_layout(2, 3, cols, col_start, block, pair, body)
         return (*ops[:6], pair, body) if laid else ops
-    dof = {3: 6, 2: 3}.get(rows)
-    if dof is None:
+    if rows < 3:
         return ops
-    body = blocks.array("body", 2 * dof * rows * contacts)
-    if not block_kernels.body_layout(rows, dof, cols, col_start, block, pair, body):
+    body = blocks.array("body36", 36 * contacts)        # the 3 x 12 blocks, then their form
+    if rows > 3:        # 3D polyhedral facets: the 3 x 12 blocks they are made of
+        laid = block_kernels.facet_layout(rows, cols, col_start, block, pair, body)
+    else:
+        laid = block_kernels.body_layout(3, 6, cols, col_start, block, pair, body)
+    sphere = blocks.array("body", 15 * contacts)
+    if not (laid and block_kernels.sphere_layout(body, pair, sphere)):
         return ops
-    return (*ops[:6], pair, body)
+    return (*ops[:6], pair, sphere)
 
 
 def scale_warm_start(qp, gamma: np.ndarray, x: np.ndarray) -> float:
