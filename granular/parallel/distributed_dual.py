@@ -213,16 +213,14 @@ class DistributedDual:
             x[:] = x_c
             g_old[:] = g
             g[:] = g_c
-            checked = kernels.residual_due(iterations, max_iterations)
-            if checked:     # (the one-rank kernels' schedule: a residual is an allreduce too)
-                residual = self._residual(gamma, g, omega, qp, mu, exact, work)
-            if checked and residual < best_residual:
+            residual = self._residual(gamma, g, omega, qp, mu, exact, work)
+            if residual < best_residual:
                 best_residual = residual
                 best[:] = gamma
                 best_is_current = True
             else:
                 best_is_current = False
-            if checked and residual <= tolerance:
+            if residual <= tolerance:
                 converged = True
                 break
             if restart:

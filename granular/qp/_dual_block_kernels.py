@@ -50,7 +50,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from ._dual_kernels import _copy, residual_due
+from ._dual_kernels import _copy
 from ._gauss_seidel_kernels import _block_times3
 
 MIXED = 0      # `rows` when contacts differ in their number of rows (1, 2 or 3)
@@ -716,8 +716,7 @@ def apgd(rows, block, cols, block_start, col_start, row_start, pair, body, q, lo
             if curvature <= L * quadratic or L > 1e30:
                 break
             L *= 2.0
-        current = _residual(rows, candidate, g_c, row_start, mu_original, scale, inverse,
-                            omega) if residual_due(iterations, max_iterations) else np.inf
+        current = _residual(rows, candidate, g_c, row_start, mu_original, scale, inverse, omega)
         if current <= tolerance:
             _copy(candidate, gamma)
             _copy(x_c, x)

@@ -242,17 +242,6 @@ LIPSCHITZ_DECAY = 0.9
 LIPSCHITZ_CAP = 1e30
 
 
-@njit(cache=True, inline="always")
-def residual_due(iteration, max_iterations):
-    """Whether APGD measures its stopping residual after `iteration` (counted from 1): after
-    each of the first 8, then every 4th, and the last. The measure is a pass over the rows as
-    costly as the projected step (a fifth of an iteration on the 3D bed's block form); a long
-    solve saves most of it, for at most 3 iterations past the first one that meets the
-    tolerance (on a captured push step of the 3D preset: 508 iterations instead of 491, 13-15 %
-    less time), and one that meets it within 8 stops where it did."""
-    return iteration <= 8 or iteration % 4 == 0 or iteration == max_iterations
-
-
 @njit(cache=True)
 def gradient_step(y, g_y, L, candidate):
     """candidate = y - g_y / L (projected by the caller)."""
@@ -346,17 +335,15 @@ def apgd(factored, ptr, index, values, q, lower, row_start, mu, exact, gamma, li
             _copy(x_c, x)
         _copy(g, g_old)
         _copy(g_c, g)
-        checked = residual_due(iterations, max_iterations)
-        if checked:
-            residual = natural_map_residual(gamma, g, omega, row_start, mu, exact, euclidean,
-                                            work)
-        if checked and residual < best_residual:
+        residual = natural_map_residual(gamma, g, omega, row_start, mu, exact, euclidean,
+                                        work)
+        if residual < best_residual:
             best_residual = residual
             _copy(gamma, best)
             best_x_is_current = True
         else:
             best_x_is_current = False
-        if checked and residual <= tolerance:
+        if residual <= tolerance:
             converged = True
             break
         if restart:
