@@ -671,15 +671,29 @@ def _step(rows, y, g_y, step, row_start, mu, candidate):
     return quadratic
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _residual_due(iteration, max_iterations, last, tolerance):
+    """Whether apgd with sparse_checks measures its stopping residual after `iteration`
+    (counted from 1), `last` being the one it measured last: after each of the first 8, then
+    every 4th, the last, and every one once a measured residual came within 2x of the
+    tolerance. On the preconditioned 3D blocks the measure is a pass as costly as the
+    projected step (a fifth of an iteration), so a long solve saves most of it, for at most 3
+    iterations past the first one that meets the tolerance; near the tolerance, where APGD's
+    residual goes up and down, no iterate is skipped. (The unscaled polyhedral iteration
+    checks every iteration: docs/solvers.md, "Stopping measure".)"""
+    return (iteration <= 8 or iteration % 4 == 0 or iteration == max_iterations
+            or last <= 2.0 * tolerance)
+
+
 @_pass
 def apgd(rows, block, cols, block_start, col_start, row_start, pair, body, q, lower, mu,
-         mu_original, scale, inverse, omega, gamma, lipschitz, tolerance, max_iterations, x,
-         x_c, g, g_y, g_c, y, candidate, best, partial):
+         mu_original, scale, inverse, omega, gamma, lipschitz, tolerance, max_iterations,
+         sparse_checks, x, x_c, g, g_y, g_c, y, candidate, best, partial):
     """Accelerated projected gradient (_dual_kernels.apgd's iteration: Nesterov steps, the
     curvature test of the quadratic upper model, L relaxed by 0.9 per step, gradient
     restarts) on the block form (cones of mu: mu' when preconditioned), from the warm start
     in gamma (projected on K first). Stops when residual(mu_original, scale, inverse, omega)
-    <= tolerance.
+    <= tolerance, measured after every iteration or, with sparse_checks, when _residual_due.
 
     On return gamma holds the best iterate seen (lowest residual) and x, g belong to it.
     Returns (iterations, residual, final Lipschitz estimate, converged). x is not carried
@@ -689,6 +703,7 @@ def apgd(rows, block, cols, block_start, col_start, row_start, pair, body, q, lo
     _evaluate(rows, block, cols, block_start, col_start, row_start, pair, body, q, lower,
               gamma, x, g, partial)
     current = _residual(rows, gamma, g, row_start, mu_original, scale, inverse, omega)
+    measured = current
     best_residual = current
     _copy(gamma, best)
     best_is_current = True
@@ -716,7 +731,12 @@ def apgd(rows, block, cols, block_start, col_start, row_start, pair, body, q, lo
             if curvature <= L * quadratic or L > 1e30:
                 break
             L *= 2.0
-        current = _residual(rows, candidate, g_c, row_start, mu_original, scale, inverse, omega)
+        if not sparse_checks or _residual_due(iterations, max_iterations, measured, tolerance):
+            current = _residual(rows, candidate, g_c, row_start, mu_original, scale, inverse,
+                                omega)
+            measured = current
+        else:
+            current = np.inf
         if current <= tolerance:
             _copy(candidate, gamma)
             _copy(x_c, x)

@@ -339,9 +339,9 @@ class DualSolver:
 
         def run(budget, lipschitz):
             return kernels_.apgd(*ops, qp.q, lower, cone_mu, mu, scale, inverse, omega, gamma,
-                                 lipschitz, s.tolerance * v_ref, budget, w["x"], w["x_c"],
-                                 w["g"], w["g_y"], w["g_c"], w["y"], w["candidate"],
-                                 w["best"], partial)
+                                 lipschitz, s.tolerance * v_ref, budget, precondition,
+                                 w["x"], w["x_c"], w["g"], w["g_y"], w["g_c"], w["y"],
+                                 w["candidate"], w["best"], partial)
 
         iterations, residual, converged = self._attempts(form, run, estimate)
         gamma *= scale
