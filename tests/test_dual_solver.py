@@ -356,3 +356,49 @@ def test_block_form_failure_policy():
                      solver=DualSolver(tolerance=1e-14, max_iterations=2, retry_factor=1))
     with pytest.raises(SimulationError, match="not solved"):
         sim.run(3)
+
+
+@pytest.mark.parametrize("start, tolerance, long",
+                         [("warm", 1e-3, False), ("cold", 1e-8, True)])
+def test_sparse_residual_checks_stop_within_three_iterations_of_the_crossing(start, tolerance,
+                                                                             long):
+    """The preconditioned 3D block APGD measures its residual on a sparser schedule
+    (_residual_due): from the same start it follows the same iterates as checking every
+    iteration, so it stops no earlier, at most 3 iterations later (where the crossing is
+    inside the first 8 iterations, at the same one), and what it returns meets the
+    tolerance by the solver-independent measure."""
+    from granular.qp import _dual_block_kernels as bk
+    from granular.qp.blocks import ContactBlocks
+    from granular.qp.dual_solver import residual_scale_omega, with_body_form
+    qp, warm_x, warm_impulse, _ = captured_qp(3, cone="exact", n=120)
+    contacts = qp.row_start.shape[0] - 1
+    mu = np.ascontiguousarray(qp.mu[:contacts])
+    blocks = ContactBlocks()
+    b = blocks.gather(qp, True, mu)
+    scale, inverse, lower = (np.empty(qp.n_rows) for _ in range(3))
+    cone_mu = np.empty(contacts)
+    bk.cone_scaling(b["w"], b["w_start"], qp.row_start, mu, scale, cone_mu)
+    bk.scale_rows(b["block"], b["block_start"], qp.row_start, scale, qp.lower, lower, inverse)
+    ops = with_body_form((3, b["block"], b["cols"], b["block_start"], b["col_start"],
+                          qp.row_start, *bk.NO_BODIES), blocks)
+    kernels = bk.kernels(ops, 1)
+    omega = residual_scale_omega(qp, np.empty(qp.n_rows))
+    v_ref = max(np.abs(qp.lower).max(), 1e-300)
+    runs = []
+    for sparse in (False, True):
+        gamma = (np.array(warm_impulse, dtype=float) if start == "warm"
+                 else np.zeros(qp.n_rows)) / scale
+        rows_work = [np.empty(qp.n_rows) for _ in range(6)]    # g, g_y, g_c, y, candidate, best
+        x, x_c = np.empty(qp.n_vars), np.empty(qp.n_vars)
+        iterations, residual, _, converged = kernels.apgd(
+            *ops, qp.q, lower, cone_mu, mu, scale, inverse, omega, gamma, 1.0,
+            tolerance * v_ref, 20000, sparse, x, x_c, *rows_work, np.empty((1, qp.n_vars)))
+        assert converged and residual <= tolerance * v_ref
+        impulse = gamma * scale
+        assert contact_residuals(qp, x, impulse)["natural_map"] <= tolerance * v_ref * (1 + 1e-9)
+        runs.append(iterations)
+    every, sparse = runs
+    assert (every > 8) == long
+    assert every <= sparse <= every + 3
+    if not long:
+        assert sparse == every
