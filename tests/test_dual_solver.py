@@ -362,7 +362,7 @@ def test_block_form_failure_policy():
                          [("warm", 1e-3, False), ("cold", 1e-8, True)])
 def test_sparse_residual_checks_stop_within_three_iterations_of_the_crossing(start, tolerance,
                                                                              long):
-    """The preconditioned 3D block APGD measures its residual on a sparser schedule
+    """The preconditioned block APGD (here 3D) measures its residual on a sparser schedule
     (_residual_due): from the same start it follows the same iterates as checking every
     iteration, so it stops no earlier, at most 3 iterations later (where the crossing is
     inside the first 8 iterations, at the same one), and what it returns meets the

@@ -318,7 +318,7 @@ def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, l
     if FORM == BODY3:
         for c in range(lo, hi):
             _sphere_scatter3(body, pair, c, gamma[3 * c], gamma[3 * c + 1], gamma[3 * c + 2],
-                           out)
+                             out)
     elif FORM == BODY2:        # 2D: two rows, three dofs a side
         for c in range(lo, hi):
             g0 = gamma[2 * c]
@@ -676,11 +676,11 @@ def _residual_due(iteration, max_iterations, last, tolerance):
     """Whether apgd with sparse_checks measures its stopping residual after `iteration`
     (counted from 1), `last` being the one it measured last: after each of the first 8, then
     every 4th, the last, and every one once a measured residual came within 2x of the
-    tolerance. On the preconditioned 3D blocks the measure is a pass as costly as the
-    projected step (a fifth of an iteration), so a long solve saves most of it, for at most 3
-    iterations past the first one that meets the tolerance; near the tolerance, where APGD's
-    residual goes up and down, no iterate is skipped. (The unscaled polyhedral iteration
-    checks every iteration: docs/solvers.md, "Stopping measure".)"""
+    tolerance. On the preconditioned blocks of the 3D bed the measure is a pass as costly as
+    the projected step (a fifth of an iteration), so a long solve saves most of it, for at
+    most 3 iterations past the first one that meets the tolerance; near the tolerance, where
+    APGD's residual goes up and down, no iterate is skipped. (The unscaled polyhedral
+    iteration checks every iteration: docs/solvers.md, "Stopping measure".)"""
     return (iteration <= 8 or iteration % 4 == 0 or iteration == max_iterations
             or last <= 2.0 * tolerance)
 
