@@ -71,6 +71,12 @@ _FORMS = {BODY3: ("body3", 3), BODY2: ("body2", 2), BODY_FACETS: ("body_facets",
           COLUMN_FACETS: ("column_facets", FACET_ROWS), COLUMNS: ("columns", MIXED)}
 FORM = ROWS = None        # each variant's namespace sets them
 
+# numba's fastmath flags of the passes: sums may be reordered (and a * b + c fused), so the
+# loops that add up over the contacts (the projected step's |candidate - y|^2, the curvature
+# and restart sums) vectorize; no flag that assumes away NaN or inf (the iteration tests
+# for them). The iterates move by rounding only (docs/solvers.md).
+REORDER_SUMS = {"reassoc", "contract"}
+
 
 def _pass(function):
     """A pass or kernel: kept as Python, compiled in each variant (`_variant`)."""
@@ -512,17 +518,22 @@ def _project(n, t1, t2, nr, mu):
     """Euclidean projection of (n, t1, t2) on {|t| <= mu n} (nr rows: 1 = the half line
     n >= 0, 2 = the 2D cone with t2 = 0). mu = ORTHANT:
     the contact's rows are polyhedral facets (eq. 16), each projected on n >= 0."""
-    if mu == ORTHANT:
-        return max(n, 0.0), max(t1, 0.0), max(t2, 0.0)
-    if nr == 1 or mu <= 0.0:
-        return (n if n > 0.0 else 0.0), 0.0, 0.0
-    # selects, not branches, on where the point lies: a bed's contacts lie inside, on and
-    # below the cone in no order a branch predictor learns
+    if nr == 1:
+        return max(n, 0.0), 0.0, 0.0
+    # selects, not branches, on where the point lies (a bed's contacts lie inside, on and
+    # below the cone in no order a branch predictor learns) and on the kind of contact: a
+    # branch on mu kept the compiler from vectorizing the projected step over the contacts
+    # (4 at a time, 2.2-2.6x faster on the 3D bed, docs/solvers.md). The cone's values of an
+    # orthant or frictionless contact are computed and dropped.
     t = np.sqrt(t1 * t1 + t2 * t2)
     inside = t <= mu * n
     nn = n if inside else max((n + mu * t) / (1.0 + mu * mu), 0.0)
     s = 1.0 if inside else mu * nn / max(t, 1e-300)
-    return nn, t1 * s, t2 * s
+    friction = mu > 0.0
+    orthant = mu == ORTHANT
+    return ((nn if friction else max(n, 0.0)),
+            (max(t1, 0.0) if orthant else (t1 * s if friction else 0.0)),
+            (max(t2, 0.0) if orthant else (t2 * s if friction else 0.0)))
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -573,20 +584,31 @@ def _residual_term(y, g_scaled, r0, nr, mu, scale, inverse, omega):
 
 
 @_pass
-def _residual(rows, y, g_scaled, row_start, mu, scale, inverse, omega):
+def _residual(rows, y, g_scaled, row_start, mu, scale, inverse, omega, terms):
     """The natural-map residual of the original variables, max_c |(gamma - P_K(gamma -
     omega g))_c| / omega (_residual_term) over the Coulomb cones of mu: the dual solver's
-    stopping measure (_dual_kernels.natural_map_residual). rows = 3: every contact has three
-    rows, a loop the compiler specialises (a third of the pass's time on the 3D bed)."""
+    stopping measure (_dual_kernels.natural_map_residual). rows = 3 or 2: every contact has
+    that many rows, a loop the compiler specialises and vectorizes, writing each contact's
+    term into `terms` (one per contact) and taking their largest in a second loop (as one
+    loop with the largest carried along, or through _residual_term, it stayed scalar: 2x
+    slower on the 3D bed)."""
     worst = 0.0
-    if ROWS == 3:
+    if ROWS == 3 or ROWS == 2:
         for c in prange(row_start.shape[0] - 1):
-            worst = max(worst, _residual_term(y, g_scaled, 3 * c, 3, mu[c], scale, inverse,
-                                              omega))
-    elif ROWS == 2:
+            r0 = ROWS * c
+            a, b, d = _get(y, r0, ROWS)
+            sa, sb, sd = _get(scale, r0, ROWS)
+            a, b, d = a * sa, b * sb, d * sd
+            ga, gb, gd = _get(g_scaled, r0, ROWS)
+            ia, ib, id_ = _get(inverse, r0, ROWS)
+            pa, pb, pd = _project(a - omega * ga * ia, b - omega * gb * ib,
+                                  d - omega * gd * id_, ROWS, mu[c])
+            ea = (a - pa) ** 2
+            eb = (b - pb) ** 2
+            ed = (d - pd) ** 2
+            terms[c] = max(ea, eb, ed) if mu[c] == ORTHANT else ea + eb + ed
         for c in prange(row_start.shape[0] - 1):
-            worst = max(worst, _residual_term(y, g_scaled, 2 * c, 2, mu[c], scale, inverse,
-                                              omega))
+            worst = max(worst, terms[c])
     elif ROWS == FACET_ROWS:      # facet rows, per row as the CSC path's polyhedral measure
         for i in prange(y.shape[0]):
             a = y[i] * scale[i]
@@ -653,12 +675,16 @@ def _step_term(y, g_y, step, r0, nr, mu, candidate):
 def _step(rows, y, g_y, step, row_start, mu, candidate):
     """candidate = P_K(y - step g_y); returns |candidate - y|^2 (rows = 3: as _residual)."""
     quadratic = 0.0
-    if ROWS == 3:
+    if ROWS == 3 or ROWS == 2:
+        # _step_term's lines written out: through the inlined function the compiler kept
+        # this loop scalar; in the loop body it vectorizes it (with REORDER_SUMS)
         for c in prange(row_start.shape[0] - 1):
-            quadratic += _step_term(y, g_y, step, 3 * c, 3, mu[c], candidate)
-    elif ROWS == 2:
-        for c in prange(row_start.shape[0] - 1):
-            quadratic += _step_term(y, g_y, step, 2 * c, 2, mu[c], candidate)
+            r0 = ROWS * c
+            a, b, d = _get(y, r0, ROWS)
+            ga, gb, gd = _get(g_y, r0, ROWS)
+            pa, pb, pd = _project(a - step * ga, b - step * gb, d - step * gd, ROWS, mu[c])
+            _set(candidate, r0, ROWS, pa, pb, pd)
+            quadratic += (pa - a) ** 2 + (pb - b) ** 2 + (pd - d) ** 2
     elif ROWS == FACET_ROWS:      # facet rows (eq. 16), each kept >= 0
         for i in prange(y.shape[0]):
             p = max(y[i] - step * g_y[i], 0.0)
@@ -702,7 +728,8 @@ def apgd(rows, block, cols, block_start, col_start, row_start, pair, body, q, lo
     _project_all(rows, gamma, row_start, mu)
     _evaluate(rows, block, cols, block_start, col_start, row_start, pair, body, q, lower,
               gamma, x, g, partial)
-    current = _residual(rows, gamma, g, row_start, mu_original, scale, inverse, omega)
+    terms = np.empty(row_start.shape[0] - 1)     # _residual's, one per contact
+    current = _residual(rows, gamma, g, row_start, mu_original, scale, inverse, omega, terms)
     measured = current
     best_residual = current
     _copy(gamma, best)
@@ -733,7 +760,7 @@ def apgd(rows, block, cols, block_start, col_start, row_start, pair, body, q, lo
             L *= 2.0
         if not sparse_checks or _residual_due(iterations, max_iterations, measured, tolerance):
             current = _residual(rows, candidate, g_c, row_start, mu_original, scale, inverse,
-                                omega)
+                                omega, terms)
             measured = current
         else:
             current = np.inf
@@ -802,7 +829,7 @@ def _variant(form: int, parallel: bool) -> Kernels:
         twin.__doc__ = function.__doc__
         # parallel=True only where there is a prange to split (numba warns otherwise)
         namespace[function.__name__] = njit(
-            cache=True, error_model="numpy",
+            cache=True, error_model="numpy", fastmath=REORDER_SUMS,
             parallel=parallel and "prange" in function.__code__.co_names)(twin)
     return Kernels(*(namespace[name] for name in (
         "_transpose_times_minus", "_times_minus", "power_lipschitz", "apgd")))
