@@ -247,6 +247,39 @@ def test_sphere_form_refuses_blocks_that_are_not_spheres():
     assert bk.form_of(ops[0], ops[6]) == bk.COLUMNS3
 
 
+def test_assembled_sphere_form_is_the_fitted_one_and_solves_alike():
+    """The assembler's sphere form (ContactQP.spheres, qp/_kernels.sphere_form: 15 numbers a
+    contact from its normal and its bodies' radii and masses) is the one the dual solver fits
+    to the blocks it gathers out of the CSC (body_layout, sphere_layout), for walls and body
+    pairs alike; a solve on it, preconditioned or not, takes the same iterations to the same
+    answer as one on the gathered blocks. QPs of other rows (2D, facets, frictionless) have
+    none."""
+    import dataclasses
+    from granular.qp import _dual_block_kernels as bk
+    from granular.qp.blocks import ContactBlocks
+    from granular.qp.dual_solver import with_body_form
+    qp, warm_x, warm_impulse, _ = captured_qp(3, cone="exact", n=120)
+    pair, form = qp.spheres
+    gathered = dataclasses.replace(qp, spheres=None)
+    contacts = qp.row_start.shape[0] - 1
+    blocks = ContactBlocks()
+    b = blocks.gather(gathered, True, np.ascontiguousarray(qp.mu[:contacts]), gram=False)
+    laid = with_body_form((3, b["block"], b["cols"], b["block_start"], b["col_start"],
+                           qp.row_start, *bk.NO_BODIES), blocks)
+    assert np.any(pair[:, 1] == pair[:, 0]) and np.any(pair[:, 1] != pair[:, 0])  # walls, pairs
+    assert np.array_equal(laid[6], pair)
+    assert np.allclose(laid[7], form, rtol=0, atol=1e-14 * np.abs(form).max())
+    for precondition in (True, False):
+        on_form, on_blocks = (DualSolver(tolerance=1e-6, precondition=precondition).solve(
+            problem, warm_x, warm_impulse) for problem in (qp, gathered))
+        assert on_form.solved and on_form.iterations == on_blocks.iterations
+        assert abs(on_form.residual - on_blocks.residual) <= 1e-9 * on_blocks.residual
+        assert np.allclose(on_form.impulse, on_blocks.impulse, rtol=0,
+                           atol=1e-10 * np.abs(on_blocks.impulse).max())
+    for dim, cone, friction in ((2, "exact", 0.5), (3, "polyhedral", 0.5), (3, "exact", 0.0)):
+        assert captured_qp(dim, cone=cone, friction=friction)[0].spheres is None
+
+
 def test_polyhedral_rows_on_blocks_are_the_csc_iteration():
     """2D polyhedral rows (two facets of eq. 16 per contact) go through the block passes with
     each row projected on >= 0 and no scaling: the CSC path's iterates (same count, same x)

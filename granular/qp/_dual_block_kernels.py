@@ -18,7 +18,9 @@ and the operator passes loop over exactly two six-column groups with contiguous 
 A^T gamma 1.5-1.8x, A x 1.6-2.7x faster per contact than over twelve column indices on the
 captured 1000-sphere bed (docs/solvers.md). The passes read it in the sphere form
 (`sphere_layout`): a sphere's block is its 3 x 3 linear block F, its normal and three
-scalars, 15 numbers instead of 36 (each pass 1.3x faster on the bed). 2D (two rows on bodies
+scalars, 15 numbers instead of 36 (each pass 1.3x faster on the bed). For the exact cone the
+assembler writes that form itself (ContactQP.spheres, qp/_kernels.sphere_form), and
+`sphere_operands` scales it without gathering a block. 2D (two rows on bodies
 of three dofs) has its own 2 x 6 layout. 3D polyhedral contacts of m facet rows (eq. 16) keep
 the 3 x 12 block of [n; mu t1; mu t2] their rows are made of (`facet_layout`), in the sphere
 form too: a pass maps a contact's m multipliers onto it and back with the facets' cos and
@@ -644,6 +646,63 @@ def cone_scaling(w, w_start, row_start, mu, scale, mu_scaled):
             for i in range(1, nr):
                 scale[r0 + i] = dt
             mu_scaled[c] = mu[c] * dn / dt
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _sphere_row_norm(form, p, i):
+    """|row i|^2 of the sphere-form block at form[p:]: |F_i|^2 (1 + beta^2) + (alpha_a^2 +
+    alpha_b^2) |n x F_i|^2 (its linear parts F_i and beta F_i, its angular ones alpha n x F_i)."""
+    f0 = form[p + 3 * i]
+    f1 = form[p + 3 * i + 1]
+    f2 = form[p + 3 * i + 2]
+    n0 = form[p + 9]
+    n1 = form[p + 10]
+    n2 = form[p + 11]
+    beta = form[p + 12]
+    cross = (n1 * f2 - n2 * f1) ** 2 + (n2 * f0 - n0 * f2) ** 2 + (n0 * f1 - n1 * f0) ** 2
+    return ((f0 * f0 + f1 * f1 + f2 * f2) * (1.0 + beta * beta)
+            + (form[p + 13] ** 2 + form[p + 14] ** 2) * cross)
+
+
+@njit(cache=True, error_model="numpy")
+def sphere_operands(form, pair, row_start, mu, q, lower, precondition, scaled, scale, inverse,
+                    lower_scaled, mu_scaled):
+    """The operands of the sphere form made by the assembler (ContactQP.spheres,
+    qp/_kernels.sphere_form), without the blocks: W_c = B_c B_c^T of a sphere contact is
+    diag(a, b, b) with W_ii = _sphere_row_norm, so cone_scaling's D_c follows in closed form
+    (precondition; else D = 1), and `scaled` is the form with F's rows times D_c (scale_rows'
+    D B_c); lower_scaled, inverse and mu_scaled as there. Returns (max_i W_ii,
+    max_c |(A (-q))_c|_inf): the natural map's 1 / omega and the free motion's part of v_ref
+    (dual_solver.residual_scale_omega, _reference_velocity), which the CSC gives otherwise."""
+    largest = 0.0
+    free = 0.0
+    minus_q = -q
+    for c in range(pair.shape[0]):
+        p = 15 * c
+        w_n = _sphere_row_norm(form, p, 0)
+        w_t1 = _sphere_row_norm(form, p, 1)
+        w_t2 = _sphere_row_norm(form, p, 2)
+        largest = max(largest, w_n, w_t1, w_t2)
+        y0, y1, y2 = _sphere_times3(form, pair, c, minus_q)
+        free = max(free, abs(y0), abs(y1), abs(y2))
+        dn = 1.0
+        dt = 1.0
+        if precondition:
+            dn = 1.0 / np.sqrt(w_n) if w_n > 0.0 else 1.0
+            tangent = 0.5 * (w_t1 + w_t2)
+            dt = 1.0 / np.sqrt(tangent) if tangent > 0.0 else 1.0
+        r0 = row_start[c]
+        mu_scaled[c] = mu[c] * dn / dt
+        for i in range(3):
+            d = dn if i == 0 else dt
+            for m in range(3):
+                scaled[p + 3 * i + m] = d * form[p + 3 * i + m]
+            scale[r0 + i] = d
+            inverse[r0 + i] = 1.0 / d
+            lower_scaled[r0 + i] = d * lower[r0 + i]
+        for k in range(9, 15):
+            scaled[p + k] = form[p + k]
+    return largest, free
 
 
 @njit(cache=True, error_model="numpy")

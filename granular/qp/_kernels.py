@@ -323,6 +323,45 @@ def write_rows(family, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, f
 
 
 @njit(cache=True)
+def sphere_form(body_a, body_b, normal, radius, inv_sqrt_mass, row_start, pair, form):
+    """The exact cone's 3D blocks (eq. 18, `exact_row`) in the sphere form the dual solver's
+    block passes read (qp/_dual_block_kernels.py, sphere_layout's layout), straight from the
+    contacts: 15 numbers a contact instead of a gather of its 36 entries out of the CSC.
+    Row u of a contact is u . [s_a v_a - s_b v_b + (-R_a S_a w_a - R_b S_b w_b) x n] (s, S
+    the inverse square roots of a body's mass and inertia: x = M^(1/2) v), so with F the rows
+    [n; t1; t2] times s_a: form[15 c:] = F row by row, n, beta = -s_b / s_a,
+    alpha_a = -R_a S_a / s_a, alpha_b = -R_b S_b / s_a; pair[c] = the first dof of body a and
+    of body b (of a again, with beta = alpha_b = 0, for a wall). Returns False (form unusable)
+    where a contact has other than three rows or body a does not move (s_a = 0)."""
+    for c in range(body_a.shape[0]):
+        if row_start[c + 1] - row_start[c] != 3:
+            return False
+        a = body_a[c]
+        b = body_b[c]
+        s_a = inv_sqrt_mass[6 * a]
+        if s_a <= 0.0:
+            return False
+        n, t1, t2 = tangent_basis(normal, c)
+        at = 15 * c
+        for i in range(3):
+            form[at + i] = s_a * n[i]
+            form[at + 3 + i] = s_a * t1[i]
+            form[at + 6 + i] = s_a * t2[i]
+            form[at + 9 + i] = n[i]
+        form[at + 13] = -radius[a] * inv_sqrt_mass[6 * a + 3] / s_a
+        pair[c, 0] = 6 * a
+        if b >= 0:
+            form[at + 12] = -inv_sqrt_mass[6 * b] / s_a
+            form[at + 14] = -radius[b] * inv_sqrt_mass[6 * b + 3] / s_a
+            pair[c, 1] = 6 * b
+        else:
+            form[at + 12] = 0.0
+            form[at + 14] = 0.0
+            pair[c, 1] = 6 * a
+    return True
+
+
+@njit(cache=True)
 def turn_tangential(exact, previous_index, previous_row_start, previous_normal, row_start,
                     normal, out):
     """3D: turn each carried contact's friction impulses (in `out`, in the previous step's

@@ -33,6 +33,10 @@ class ContactQP:
     same_pattern: bool
     cone: str = "polyhedral"       # "polyhedral": A x >= lower (eq. 16), multipliers >= 0
     mu: np.ndarray | None = None   # "exact": per contact, (A x - lower)_c in K_mu* (eq. 18)
+    # 3D exact cone, three rows a contact on a moving body a: A's blocks again as (pair,
+    # form) in the sphere form (_kernels.sphere_form), which the dual solver's passes read
+    # without gathering them out of the CSC; None otherwise
+    spheres: tuple | None = None
 
     @property
     def nnz(self) -> int:
@@ -124,6 +128,8 @@ class QPAssembler:
         if contacts > self._contacts_capacity:
             self._contacts_capacity = 2 * contacts
             self.row_start = np.zeros(self._contacts_capacity + 1, np.int64)
+            self.sphere_pair = np.zeros((self._contacts_capacity, 2), np.int64)
+            self.sphere_form = np.zeros(15 * self._contacts_capacity)
             self.angular = np.zeros(self._contacts_capacity, np.bool_)
             self.offset_a = np.zeros((self._contacts_capacity, 2), np.int64)
             self.offset_b = np.zeros((self._contacts_capacity, 2), np.int64)
@@ -176,7 +182,19 @@ class QPAssembler:
         np.multiply(free_momentum, -self.inv_sqrt_mass, out=self.q)
         return ContactQP(self.n_vars, n_rows, self.col_ptr, self.row_index[:nnz],
                          self.values[:nnz], self.q, self.lower[:n_rows], row_start,
-                         same_pattern, self.cone, contacts.mu)
+                         same_pattern, self.cone, contacts.mu, self._spheres(contacts))
+
+    def _spheres(self, contacts):
+        """ContactQP.spheres for this step's rows (3D exact cone), or None."""
+        if self.dim != 3 or self.rows.family != _kernels.EXACT or contacts.count == 0:
+            return None
+        pair = self.sphere_pair[: contacts.count]
+        form = self.sphere_form[: 15 * contacts.count]
+        if not _kernels.sphere_form(contacts.body_a, contacts.body_b, contacts.normal,
+                                    self.radius, self.inv_sqrt_mass,
+                                    self.row_start[: contacts.count + 1], pair, form):
+            return None
+        return pair, form
 
 
 def warm_start_impulses(previous_index: np.ndarray, previous_row_start: np.ndarray,

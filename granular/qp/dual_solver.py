@@ -10,7 +10,9 @@ impulses of eq. 18). A A^T is never formed. Two forms:
 * exact cone (the default, `blocks`): each contact's rows of A are gathered once per step into
   a dense block with its columns (qp/blocks.py, shared with the Gauss-Seidel solver), and an
   iteration's A^T gamma and A x are two tight loops over the contacts
-  (_dual_block_kernels.py). `precondition` (default) scales each block's rows by
+  (_dual_block_kernels.py); a 3D bed of spheres comes with its blocks already in the sphere
+  form the passes read (ContactQP.spheres, written by the assembler), so nothing is gathered
+  and no CSC pass runs (the same iterates). `precondition` (default) scales each block's rows by
   D_c = diag(d_n, d_t, d_t) = W_c^(-1/2) for spheres (W_c = B_c B_c^T): APGD then runs on
   y = D^-1 gamma in the Coulomb cone of mu' = mu d_n / d_t, a block-Jacobi preconditioner that
   keeps the cone a cone.
@@ -58,6 +60,9 @@ from .solver import SolveResult, SolveStatus, free_flight
 # cores 2 threads solved the captured bed's steps 0.45-0.77x as fast at ~4300 contacts,
 # 0.92-0.99x at ~9800 and 1.77-1.89x at ~39000 (docs/solvers.md, "Threads")
 PARALLEL_MIN_CONTACTS = 20000
+
+# the blocks and their offsets, which the sphere form's passes never read
+_NO_BLOCKS = (np.empty(0), np.empty(0, np.int64), np.empty(1, np.int64), np.empty(1, np.int64))
 
 
 @dataclass
@@ -294,22 +299,24 @@ class DualSolver:
         (_dual_block_kernels.py); preconditioned: APGD on y = D^-1 gamma with each block's
         rows scaled by D_c and the cone widened to mu'. Same stopping rule as the CSC path."""
         s = self.settings
-        b = self._blocks.gather(qp, True, mu, gram=precondition)     # W_c: cone_scaling's
-        sizes = np.diff(qp.row_start)
-        rows = int(sizes[0]) if np.all(sizes == sizes[0]) else block_kernels.MIXED
-        ops = (rows, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start,
-               *block_kernels.NO_BODIES)
-        threads = s.threads if sizes.shape[0] >= PARALLEL_MIN_CONTACTS else 1
+        contacts = qp.row_start.shape[0] - 1
+        threads = s.threads if contacts >= PARALLEL_MIN_CONTACTS else 1
         partial = self._blocks.array("partial", threads * qp.n_vars).reshape(threads, qp.n_vars)
-        solve = (qp, mu, gamma, w, b, ops, threads, partial, precondition)
+        solve = (qp, mu, gamma, w, threads, partial, precondition)
         if threads == 1:    # the serial kernels: numba's threads stay as they are, unstarted
             return self._solve_blocks_on(*solve)
         with numba_threads(threads):
             return self._solve_blocks_on(*solve)
 
-    def _solve_blocks_on(self, qp, mu, gamma, w, b, ops, threads, partial, precondition):
-        s = self.settings
-        cone = not np.any(mu == block_kernels.ORTHANT)
+    def _gathered_operands(self, qp, mu, w, precondition):
+        """(ops, omega, v_ref, scale, inverse, lower, cone mu) from the blocks gathered out of
+        the CSC (qp/blocks.py), scaled when preconditioned, then in their body or sphere form
+        where they have one (with_body_form)."""
+        b = self._blocks.gather(qp, True, mu, gram=precondition)     # W_c: cone_scaling's
+        sizes = np.diff(qp.row_start)
+        rows = int(sizes[0]) if np.all(sizes == sizes[0]) else block_kernels.MIXED
+        ops = (rows, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start,
+               *block_kernels.NO_BODIES)
         omega = residual_scale_omega(qp, w["work"])
         v_ref = _reference_velocity(qp, w["work"])
         scale = self._blocks.array("scale", qp.n_rows)
@@ -320,13 +327,42 @@ class DualSolver:
             block_kernels.cone_scaling(b["w"], b["w_start"], qp.row_start, mu, scale, cone_mu)
             block_kernels.scale_rows(b["block"], b["block_start"], qp.row_start, scale,
                                      qp.lower, lower, inverse)
-            gamma /= scale
-            form = "blocks, preconditioned"
         else:
             scale[:] = 1.0
             inverse[:] = 1.0
-            lower, cone_mu, form = qp.lower, mu, ("blocks" if cone else "blocks, polyhedral")
-        ops = with_body_form(ops, self._blocks)
+            lower, cone_mu = qp.lower, mu
+        return with_body_form(ops, self._blocks), omega, v_ref, scale, inverse, lower, cone_mu
+
+    def _sphere_operands(self, qp, mu, precondition):
+        """The same from the sphere form the assembler made (ContactQP.spheres): no gather,
+        no CSC pass (_dual_block_kernels.sphere_operands)."""
+        pair, form = qp.spheres
+        scaled = self._blocks.array("body", form.shape[0])
+        scale = self._blocks.array("scale", qp.n_rows)
+        inverse = self._blocks.array("inverse", qp.n_rows)
+        lower = self._blocks.array("lower", qp.n_rows)
+        cone_mu = self._blocks.array("mu", mu.shape[0])
+        largest, free = block_kernels.sphere_operands(form, pair, qp.row_start, mu, qp.q,
+                                                      qp.lower, precondition, scaled, scale,
+                                                      inverse, lower, cone_mu)
+        omega = 1.0 / largest if largest > 0.0 else 1.0
+        v_ref = max(free, float(np.max(np.abs(qp.lower), initial=0.0)))
+        ops = (3, *_NO_BLOCKS, qp.row_start, pair, scaled)
+        return ops, omega, (v_ref if v_ref > 0.0 else 1.0), scale, inverse, lower, cone_mu
+
+    def _solve_blocks_on(self, qp, mu, gamma, w, threads, partial, precondition):
+        s = self.settings
+        cone = not np.any(mu == block_kernels.ORTHANT)
+        if cone and qp.spheres is not None:
+            operands = self._sphere_operands(qp, mu, precondition)
+        else:
+            operands = self._gathered_operands(qp, mu, w, precondition)
+        ops, omega, v_ref, scale, inverse, lower, cone_mu = operands
+        if precondition:
+            gamma /= scale
+            form = "blocks, preconditioned"
+        else:
+            form = "blocks" if cone else "blocks, polyhedral"
         kernels_ = block_kernels.kernels(ops, threads)
         # (D B)^T (D^-1 gamma) = B^T gamma and (D l).(D^-1 gamma) = l.gamma: the warm start's
         # best multiple (scale_warm_start) is the same in the scaled variables
