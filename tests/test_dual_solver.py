@@ -280,6 +280,28 @@ def test_assembled_sphere_form_is_the_fitted_one_and_solves_alike():
         assert captured_qp(dim, cone=cone, friction=friction)[0].spheres is None
 
 
+@pytest.mark.parametrize("dim,cone", [(2, "polyhedral"), (2, "exact"), (3, "exact")])
+def test_rounding_floor_stops_a_solve_whose_speeds_are_rounding(dim, cone):
+    """A fast disk (sphere) hits an equal one at 150 m/s: after the impact both move at 75 m/s
+    and their contact's bound is 1e-14 m/s, so v_ref is at the rounding level of the contact
+    velocity's terms and tolerance x v_ref below what double precision resolves. Each such
+    step stops at the rounding floor (dual_solver.stopping_threshold) within a few
+    iterations, instead of running to the cap on rounding noise (30 000 iterations, unsolved,
+    before the floor); the impact shares the momentum."""
+    from granular import Scene
+    r, speed = 0.05, 150.0
+    scene = Scene(dim=dim, gravity=[0.0] * dim)
+    scene.add_material("default", friction=0.5 if cone == "exact" else 0.0, density=1000.0)
+    scene.add_body([0.0] * dim, r, velocity=[speed] + [0.0] * (dim - 1))
+    scene.add_body([0.6] + [0.0] * (dim - 1), r)
+    model, state = scene.build()
+    sim = Simulation(model, state, 1e-3, solver=DualSolver(), cone=cone)
+    sim.run(10)
+    assert all(s.solved for s in sim.history)
+    assert max(s.iterations for s in sim.history) <= 10
+    np.testing.assert_allclose(state.velocity[:, 0], [speed / 2, speed / 2], rtol=1e-6)
+
+
 def test_polyhedral_rows_on_blocks_are_the_csc_iteration():
     """2D polyhedral rows (two facets of eq. 16 per contact) go through the block passes with
     each row projected on >= 0 and no scaling: the CSC path's iterates (same count, same x)

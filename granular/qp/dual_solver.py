@@ -28,7 +28,10 @@ Stopping rule (both forms): the natural-map residual of the original variables
 max_c |(gamma - P_K(gamma - omega g))_c| / omega  (velocity units, omega = 1 / max_i
 (A A^T)_ii) at most  tolerance * v_ref, v_ref = max(|l|_inf, |A (-q)|_inf) the largest
 free-motion or gap-closing contact velocity (the analogue of OSQP's relative tolerance); it
-is SolveResult.residual, the measure every solver reports (qp/solver.py). (The Gauss-Seidel
+is SolveResult.residual, the measure every solver reports (qp/solver.py). Where tolerance x
+v_ref lies below what double precision resolves of the contact velocities (v_ref at rounding
+level: stopping_threshold), the solve stops at that rounding floor instead, and its relative
+residual may read above the tolerance. (The Gauss-Seidel
 solver's local measure over v_load was tried here and not kept: docs/solvers.md.)
 
 Threads (`threads`, config `run.solver.threads`): above one, the block form's kernels run in
@@ -160,6 +163,21 @@ def contact_residuals(qp, x: np.ndarray, impulse: np.ndarray) -> dict:
                 relative=float(natural / v_ref))
 
 
+# the smallest natural-map residual a stopping test asks for, relative to |q|_inf /
+# sqrt(omega) (the largest free momentum times the largest row norm: the size of the terms
+# that cancel in a contact velocity A x - l). Where v_ref lies at the rounding level of those
+# terms (two equal bodies moving together, a bound of 1e-14 m/s: v_ref = 2.8e-14 m/s for
+# contact velocities made of terms of 75 m/s), tolerance x v_ref is below what double
+# precision resolves, and the iteration would run to its cap on rounding noise.
+ROUNDING_FLOOR = 1e-12
+
+
+def stopping_threshold(tolerance: float, v_ref: float, omega: float, q_max: float) -> float:
+    """The natural-map residual (m/s) a solve stops at: tolerance x v_ref, or the rounding
+    floor ROUNDING_FLOOR x q_max / sqrt(omega) where that is larger (q_max = |q|_inf)."""
+    return max(tolerance * v_ref, ROUNDING_FLOOR * q_max / np.sqrt(omega))
+
+
 def _reference_velocity(qp, work=None) -> float:
     """v_ref = max(|l|_inf, |A (-q)|_inf)."""
     work = np.empty(qp.n_rows) if work is None else work
@@ -168,6 +186,10 @@ def _reference_velocity(qp, work=None) -> float:
     v_ref = max(float(np.max(np.abs(qp.lower), initial=0.0)),
                 float(np.max(np.abs(work), initial=0.0)))
     return v_ref if v_ref > 0.0 else 1.0
+
+
+def _largest(v: np.ndarray) -> float:
+    return float(np.max(np.abs(v), initial=0.0))
 
 
 def with_body_form(ops, blocks: ContactBlocks):
@@ -269,6 +291,7 @@ class DualSolver:
         s = self.settings
         omega = residual_scale_omega(qp, w["work"])
         v_ref = _reference_velocity(qp, w["work"])
+        threshold = stopping_threshold(s.tolerance, v_ref, omega, _largest(qp.q))
         kernels.transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q, w["x"])
         scale_warm_start(qp, gamma, w["x"])
 
@@ -280,7 +303,7 @@ class DualSolver:
         def run(budget, lipschitz):
             return kernels.apgd(
                 True, qp.col_ptr, qp.row_index, qp.values, qp.q, qp.lower, qp.row_start, mu,
-                exact, gamma, lipschitz, omega, False, s.tolerance * v_ref, budget,
+                exact, gamma, lipschitz, omega, False, threshold, budget,
                 *self._loop(w))
 
         iterations, residual, converged = self._attempts("csc", run, estimate)
@@ -358,6 +381,7 @@ class DualSolver:
         else:
             operands = self._gathered_operands(qp, mu, w, precondition)
         ops, omega, v_ref, scale, inverse, lower, cone_mu = operands
+        threshold = stopping_threshold(s.tolerance, v_ref, omega, _largest(qp.q))
         if precondition:
             gamma /= scale
             form = "blocks, preconditioned"
@@ -375,7 +399,7 @@ class DualSolver:
 
         def run(budget, lipschitz):
             return kernels_.apgd(*ops, qp.q, lower, cone_mu, mu, scale, inverse, omega, gamma,
-                                 lipschitz, s.tolerance * v_ref, budget, precondition,
+                                 lipschitz, threshold, budget, precondition,
                                  w["x"], w["x_c"], w["g"], w["g_y"], w["g_c"], w["y"],
                                  w["candidate"], w["best"], partial)
 
