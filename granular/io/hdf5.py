@@ -126,7 +126,6 @@ class TrajectoryWriter:
         self.model = model
         self.segments = segments
         self._pending: list[StepStats] = []
-        self._datasets = {}     # name -> h5py.Dataset of self.file, looked up once
         with _writing(self):
             if frame_count is None:
                 self._create(model, step_size, epsilon, run_id, attributes)
@@ -247,33 +246,27 @@ class TrajectoryWriter:
              wall_points)
         names = ("time", "walls/point") if state is None else FRAME_DATASETS
         with _writing(self):
-            for name, value in zip((*names, CHECKSUM), (*values, frame_checksum(values))):
-                dataset = self._dataset(name)
-                dataset.resize(k + 1, axis=0)
-                dataset[k] = value
+            for name, value in zip(names, values):
+                f[name].resize(k + 1, axis=0)
+                f[name][k] = value
+            f[CHECKSUM].resize(k + 1, axis=0)
+            f[CHECKSUM][k] = frame_checksum(values)
             self._flush_steps()
             f.flush()
         self.frames += 1   # reported only once flushed
 
-    def _dataset(self, name: str) -> h5py.Dataset:
-        """self.file[name], looked up once: h5py's lookup by name took a quarter of a frame's
-        writing on the 3D Brazil nut (1001 bodies, ~20 step columns)."""
-        dataset = self._datasets.get(name)
-        if dataset is None:
-            dataset = self._datasets[name] = self.file[name]
-        return dataset
-
     def _flush_steps(self):
         if not self._pending:
             return
-        start, count = self.steps, len(self._pending)
+        steps, start = self.file["steps"], self.steps
+        count = len(self._pending)
         for name in _STEP_COLUMNS:
-            column = self._dataset(f"steps/{name}")
+            column = steps[name]
             column.resize(start + count, axis=0)
             values = [getattr(s, name) for s in self._pending]
             if name == "status":
                 values = [v.encode()[:STATUS_BYTES] for v in values]
-            column[start:] = np.asarray(values, dtype=column.dtype)
+            column[start:] = values
         self.steps += count
         self._pending.clear()
 
