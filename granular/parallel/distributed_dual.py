@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..qp import _dual_kernels as kernels
-from ..qp.dual_solver import DualSettings, _cone_data, stopping_threshold
+from ..qp.dual_solver import DualSettings, _cone_data, _largest, stopping_threshold
 from ..qp.solver import SolveResult, SolveStatus
 
 
@@ -121,8 +121,7 @@ class DistributedDual:
         v_ref = self._max(max(float(np.max(np.abs(qp.lower), initial=0.0)),
                               float(np.max(np.abs(work[:n]), initial=0.0))))
         v_ref = v_ref if v_ref > 0.0 else 1.0
-        threshold = stopping_threshold(s.tolerance, v_ref, omega,
-                                       self._max(float(np.max(np.abs(qp.q), initial=0.0))))
+        threshold = stopping_threshold(s.tolerance, v_ref, omega, self._max(_largest(qp.q)))
         gamma = np.array(warm_impulse, dtype=float, copy=True)
         if gamma.shape[0] != n or not np.all(np.isfinite(gamma)):
             gamma = np.zeros(n)
