@@ -126,3 +126,45 @@ def test_a_scene_compiles_only_its_own_row_family():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.split() == ["1", "0", "0"]
+
+
+def test_exact_cone_in_3d_writes_the_matrix_only_when_it_is_read(rng):
+    """AssembledQP: the 3D exact cone's QP carries the sphere form, and its CSC is written on
+    first read: a stepper on the dual solver writes none, and a late read gives the matrix a
+    fresh assembler writes, through layouts the unread steps skipped (the row indices are
+    written anew), leaves the bounds an effect changed, and refuses once the assembler's next
+    step has rewritten its buffers. A pickle holds the values."""
+    import pickle
+    from dataclasses import fields
+    from granular.contact import ContactSet
+    from granular.qp import DualSolver, QPAssembler
+    model, state = touching_scene(3, rng)
+    stepper = granular.Simulation(model, state.copy(), step_size=1e-3, epsilon=0.05,
+                                  cone="exact", solver=DualSolver(tolerance=1e-6))
+    stepper.run(3)
+    assert stepper.assembler.matrix_writes == 0 and stepper.history[-1].contacts > 10
+    sim, contacts, _, momentum, wall_velocity = assembled(model, state)
+    fewer = ContactSet(*(getattr(contacts, f.name)[::2] for f in fields(ContactSet)
+                         if f.name not in ("wall_material", "wall_angular_velocity")))
+
+    def assemble(assembler, contact_set, same_pattern):
+        return assembler.assemble(contact_set, 1e-3, momentum, wall_velocity, same_pattern)
+
+    def reference(contact_set):
+        return assemble(QPAssembler(model, 3, "exact"), contact_set, False).matrix().toarray()
+
+    assembler = QPAssembler(model, 3, "exact")
+    first = assemble(assembler, contacts, False)
+    assemble(assembler, fewer, False)
+    late = assemble(assembler, fewer, True)
+    assert late.spheres is not None and assembler.matrix_writes == 0
+    with pytest.raises(RuntimeError, match="read it within its step"):
+        first.values
+    late.lower[0] += 1.0                      # a bounds hook (effects) changes a bound
+    changed = late.lower.copy()
+    np.testing.assert_array_equal(late.matrix().toarray(), reference(fewer))
+    np.testing.assert_array_equal(late.lower, changed)
+    assert assembler.matrix_writes == 1
+    kept = pickle.loads(pickle.dumps(assemble(assembler, contacts, False)))
+    assemble(assembler, fewer, False)
+    np.testing.assert_array_equal(kept.matrix().toarray(), reference(contacts))

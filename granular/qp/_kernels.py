@@ -245,13 +245,14 @@ def _write_rows(row, spins, arguments):
 kernel that is not inlined makes the caller uncachable.
 
     Entry of row k of contact c in column j of body a sits at col_ptr[j] + offset_a[c] + k:
-    straight into place, no intermediate CSR. Bound of a row: min(-Phi/h, max_recovery) when
+    straight into place, no intermediate CSR; write_matrix False writes the bounds alone (a
+    QP whose solver reads the sphere form leaves A unwritten: assembly.ContactQP). Bound of a row: min(-Phi/h, max_recovery) when
     the row carries the gap (eq. 16; eq. 18: the normal row), plus u . v_wall (and, for a
     family with spins, spin . w_wall) for a wall contact. `arguments` are write_rows'.
     """
     (body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets, rolling_facets,
      wall_velocity, wall_spin, inv_sqrt_mass, row_start, angular, offset_a, offset_b, col_ptr,
-     write_pattern, row_index, values, lower, max_recovery) = arguments
+     write_matrix, write_pattern, row_index, values, lower, max_recovery) = arguments
     dim = normal.shape[1]
     rot = 1 if dim == 2 else 3
     ndof = dim + rot
@@ -271,16 +272,17 @@ kernel that is not inlined makes the caller uncachable.
             u, ang_a, ang_b, spin, carries_gap = row(k, dim, n, t1, t2, mu_c, mu_r_c,
                                                      radius_a, radius_b, cos_k, sin_k,
                                                      cos_j, sin_j)
-            _write_body(a * ndof, offset_a[c, 0] + k, offset_a[c, 1] + k, r, 1.0, u, ang_a,
-                        angular[c], dim, ndof, col_ptr, inv_sqrt_mass, write_pattern,
-                        row_index, values)
+            if write_matrix:
+                _write_body(a * ndof, offset_a[c, 0] + k, offset_a[c, 1] + k, r, 1.0, u,
+                            ang_a, angular[c], dim, ndof, col_ptr, inv_sqrt_mass,
+                            write_pattern, row_index, values)
+                if b >= 0:
+                    _write_body(b * ndof, offset_b[c, 0] + k, offset_b[c, 1] + k, r, -1.0, u,
+                                ang_b, angular[c], dim, ndof, col_ptr, inv_sqrt_mass,
+                                write_pattern, row_index, values)
             # eq. (16), recovery capped; eq. (18): the normal row only
             bound = min(-gap[c] / h, max_recovery) if carries_gap else 0.0
-            if b >= 0:
-                _write_body(b * ndof, offset_b[c, 0] + k, offset_b[c, 1] + k, r, -1.0, u,
-                            ang_b, angular[c], dim, ndof, col_ptr, inv_sqrt_mass,
-                            write_pattern, row_index, values)
-            else:
+            if b < 0:
                 w = wall[c]
                 for d in range(dim):
                     bound += u[d] * wall_velocity[w, d]
@@ -312,14 +314,14 @@ _WRITERS = {POLYHEDRAL: _write_polyhedral, EXACT: _write_exact, ROLLING: _write_
 
 def write_rows(family, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
                rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start, angular,
-               offset_a, offset_b, col_ptr, write_pattern, row_index, values, lower,
-               max_recovery):
+               offset_a, offset_b, col_ptr, write_matrix, write_pattern, row_index, values,
+               lower, max_recovery):
     """A and the bounds for the rows of `family` (see `_write_rows`; mu_r and wall_spin are
     read by the rolling family only)."""
     _WRITERS[family]((body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
                       rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start,
-                      angular, offset_a, offset_b, col_ptr, write_pattern, row_index, values,
-                      lower, max_recovery))
+                      angular, offset_a, offset_b, col_ptr, write_matrix, write_pattern,
+                      row_index, values, lower, max_recovery))
 
 
 @njit(cache=True)

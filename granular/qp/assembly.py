@@ -47,6 +47,46 @@ class ContactQP:
                              shape=(self.n_rows, self.n_vars))
 
 
+class AssembledQP(ContactQP):
+    """The assembler's QP: A's values and row indices (`row_index`, `values`) are written on
+    first use. The dual solver's passes read the sphere form instead (3D exact cone), so a
+    step it solves writes no CSC (1.6 ms a step of the 3D Brazil nut's 1000 spheres: half the
+    assembly); any other reader (another solver, an effect's pass over A) writes it as before.
+    The assembler's buffers are rewritten by its next step, so A must be read within the step
+    that assembled it (a later first read raises); a copy or pickle writes it first and holds
+    the values."""
+
+    def __init__(self, *fields, write_matrix=None, **named):
+        self._write_matrix = write_matrix
+        self._row_index = self._values = None
+        super().__init__(*fields, **named)
+
+    def _matrix(self):
+        if self._values is None:
+            self._row_index, self._values = self._write_matrix()
+        return self._row_index, self._values
+
+    @property
+    def row_index(self) -> np.ndarray:
+        return self._matrix()[0]
+
+    @row_index.setter
+    def row_index(self, value):
+        self._row_index = value
+
+    @property
+    def values(self) -> np.ndarray:
+        return self._matrix()[1]
+
+    @values.setter
+    def values(self, value):
+        self._values = value
+
+    def __getstate__(self):
+        self._matrix()
+        return {**self.__dict__, "_write_matrix": None}
+
+
 CONES = ("polyhedral", "exact")
 
 
@@ -123,6 +163,9 @@ class QPAssembler:
         self._nnz_capacity = 0
         self._grow(64, 64 * self.facets, 64 * self.facets * 12)
         self.pattern_writes = 0  # steps that had to write the sparsity pattern
+        self.matrix_writes = 0   # steps whose A was written (AssembledQP: on first use)
+        self._assembled = 0      # the QPs made, so a QP's late first read of A is caught
+        self._pattern_in_buffer = -1   # the layout (pattern_writes) row_index holds
 
     def _grow(self, contacts, rows, nnz):
         if contacts > self._contacts_capacity:
@@ -136,6 +179,7 @@ class QPAssembler:
         if rows > self._rows_capacity:
             self._rows_capacity = 2 * rows
             self.lower = np.empty(self._rows_capacity)
+            self._spare_lower = np.empty(self._rows_capacity)   # a late write of A's bounds
         if nnz > self._nnz_capacity:
             self._nnz_capacity = 2 * nnz
             self.row_index = np.empty(self._nnz_capacity, np.int64)
@@ -157,7 +201,8 @@ class QPAssembler:
         """free_momentum = -k of eq. (17) = M v_l + h f: the linear term is M^(-1/2) k.
 
         same_pattern (the contact ids equal last step's) skips the layout and the row indices:
-        only values and bounds are written."""
+        only values and bounds are written. With a sphere form (3D exact cone) A itself is
+        written when first read (AssembledQP)."""
         c = contacts.count
         self._grow(c, 0, 0)
         rows = self.rows
@@ -173,16 +218,37 @@ class QPAssembler:
             self._grow(c, int(row_start[c]), int(self.col_ptr[-1]))
             self.pattern_writes += 1
         n_rows, nnz = int(row_start[c]), int(self.col_ptr[-1])
-        _kernels.write_rows(rows.family, contacts.body_a, contacts.body_b, contacts.wall,
-                            contacts.gap, contacts.normal, contacts.mu, mu_r, self.radius, h,
-                            self.facets, rows.rolling_facets, wall_velocity, wall_spin,
-                            self.inv_sqrt_mass, row_start, self.angular, self.offset_a,
-                            self.offset_b, self.col_ptr, not same_pattern, self.row_index,
-                            self.values, self.lower, self.max_recovery_speed)
+        self._assembled += 1
+        assembled = self._assembled
+        arguments = (rows.family, contacts.body_a, contacts.body_b, contacts.wall,
+                     contacts.gap, contacts.normal, contacts.mu, mu_r, self.radius, h,
+                     self.facets, rows.rolling_facets, wall_velocity, wall_spin,
+                     self.inv_sqrt_mass, row_start, self.angular, self.offset_a,
+                     self.offset_b, self.col_ptr)
+
+        def write(matrix, lower):
+            write_pattern = matrix and self._pattern_in_buffer != self.pattern_writes
+            _kernels.write_rows(*arguments, matrix, write_pattern, self.row_index,
+                                self.values, lower, self.max_recovery_speed)
+            if matrix:
+                self._pattern_in_buffer = self.pattern_writes
+                self.matrix_writes += 1
+
+        def write_matrix():
+            if assembled != self._assembled:
+                raise RuntimeError("a QP's matrix was first read after its assembler's next "
+                                   "step rewrote the buffers: read it within its step")
+            write(True, self._spare_lower)     # the bounds an effect may have changed stay
+            return self.row_index[:nnz], self.values[:nnz]
+
+        spheres = self._spheres(contacts)
+        write(spheres is None, self.lower)    # A waits for a reader the sphere form cannot serve
         np.multiply(free_momentum, -self.inv_sqrt_mass, out=self.q)
-        return ContactQP(self.n_vars, n_rows, self.col_ptr, self.row_index[:nnz],
-                         self.values[:nnz], self.q, self.lower[:n_rows], row_start,
-                         same_pattern, self.cone, contacts.mu, self._spheres(contacts))
+        matrix = (None, None) if spheres is not None else \
+            (self.row_index[:nnz], self.values[:nnz])
+        return AssembledQP(self.n_vars, n_rows, self.col_ptr, *matrix, self.q,
+                           self.lower[:n_rows], row_start, same_pattern, self.cone,
+                           contacts.mu, spheres, write_matrix=write_matrix)
 
     def _spheres(self, contacts):
         """ContactQP.spheres for this step's rows (3D exact cone), or None."""
