@@ -28,41 +28,47 @@ def build_contacts(position, velocity, velocity_after, radius, material, frictio
     closes, integrate/stepper.py's recheck).
     """
     n, dim = position.shape
+    three = dim == 3
     n_walls = wall_point.shape[0]
     stride = n + n_walls
     capacity = body_a.shape[0]
-    direction = np.empty(3)
     count = 0
     for a in range(n):
+        # the pair's terms in locals: a store to the outputs could alias the inputs as far as
+        # the compiler knows, and made it load them again for every candidate (a scratch
+        # direction array ran this loop at half the speed)
+        xa, ya = position[a, 0], position[a, 1]
+        za = position[a, 2] if three else 0.0
         for s in range(pair_start[a], pair_start[a + 1]):
             b = pair_j[s]
-            dist2 = 0.0
-            for d in range(dim):
-                dx = position[a, d] - position[b, d]
-                direction[d] = dx
-                dist2 += dx * dx
-            dist = np.sqrt(dist2)
+            ex = xa - position[b, 0]
+            ey = ya - position[b, 1]
+            ez = za - position[b, 2] if three else 0.0
+            dist = np.sqrt(ex * ex + ey * ey + ez * ez)
             if dist > 0.0:
-                for d in range(dim):
-                    direction[d] /= dist
+                ex /= dist
+                ey /= dist
+                ez /= dist
             else:
                 # coincident centres: any direction is a valid separating normal; take the
                 # vertical one so the pair separates upwards rather than producing NaN
-                for d in range(dim):
-                    direction[d] = 0.0
-                direction[dim - 1] = 1.0
+                ex, ey, ez = (0.0, 0.0, 1.0) if three else (0.0, 1.0, 0.0)
             phi = dist - radius[a] - radius[b]
-            closing = 0.0
-            closing_after = 0.0
-            for d in range(dim):
-                closing -= (velocity[a, d] - velocity[b, d]) * direction[d]
-                closing_after -= (velocity_after[a, d] - velocity_after[b, d]) * direction[d]
+            closing = -((velocity[a, 0] - velocity[b, 0]) * ex
+                        + (velocity[a, 1] - velocity[b, 1]) * ey)
+            closing_after = -((velocity_after[a, 0] - velocity_after[b, 0]) * ex
+                              + (velocity_after[a, 1] - velocity_after[b, 1]) * ey)
+            if three:
+                closing -= (velocity[a, 2] - velocity[b, 2]) * ez
+                closing_after -= (velocity_after[a, 2] - velocity_after[b, 2]) * ez
             closing = max(closing, closing_after)
             if phi - approach_h * max(closing, 0.0) > eps:
                 continue
             if count < capacity:
-                for d in range(dim):
-                    normal[count, d] = direction[d]
+                normal[count, 0] = ex
+                normal[count, 1] = ey
+                if three:
+                    normal[count, 2] = ez
                 body_a[count] = a
                 body_b[count] = b
                 wall[count] = -1

@@ -53,100 +53,142 @@ def bin_bodies(position, radius, is_small, lo, cell, dims, cell_start, cell_bodi
 
 
 @njit(cache=True, inline="always")
-def _emit(i, j, position, radius, eps, pair_j, count, capacity):
-    dim = position.shape[1]
-    d2 = 0.0
-    for d in range(dim):
-        dx = position[i, d] - position[j, d]
-        d2 += dx * dx
-    reach = radius[i] + radius[j] + eps
-    if d2 <= reach * reach:
-        if count < capacity:
-            pair_j[count] = j
-        return count + 1
-    return count
+def _found(i, j, found_i, found_j, count):
+    """Record the pair {i, j} as (min, max) while it fits; the new count."""
+    if count < found_i.shape[0]:
+        found_i[count] = min(i, j)
+        found_j[count] = max(i, j)
+    return count + 1
 
 
-# The distance test below repeats _emit's on purpose: reading the cell-ordered copy in place
-# runs 5x faster than passing rows of it to _emit (measured: 4 vs 22 ms for 10^4 spheres).
-@njit(cache=True, inline="always")
-def _scan_cell(i, flat, cell_start, cell_bodies, cell_position, cell_radius, position, radius,
-               eps, pair_j, count, capacity):
-    dim = position.shape[1]
-    for s in range(cell_start[flat], cell_start[flat + 1]):
-        j = cell_bodies[s]
-        if j > i:
-            d2 = 0.0
-            for d in range(dim):
-                dx = position[i, d] - cell_position[s, d]
-                d2 += dx * dx
-            reach = radius[i] + cell_radius[s] + eps
-            if d2 <= reach * reach:
-                if count < capacity:
-                    pair_j[count] = j
-                count += 1
-    return count
-
-
-@njit(cache=True, inline="always")
-def _scan_block(i, lo_c, hi_c, dims, cell_start, cell_bodies, cell_position, cell_radius,
-                position, radius, eps, pair_j, count, capacity):
-    """Emit pairs (i, j > i) for the small bodies j in the cell block [lo_c, hi_c]."""
-    dim = position.shape[1]
-    if dim == 2:
-        for cx in range(lo_c[0], hi_c[0] + 1):
-            for cy in range(lo_c[1], hi_c[1] + 1):
-                count = _scan_cell(i, cx * dims[1] + cy, cell_start, cell_bodies,
-                                   cell_position, cell_radius, position, radius, eps, pair_j,
-                                   count, capacity)
-    else:
-        for cx in range(lo_c[0], hi_c[0] + 1):
-            for cy in range(lo_c[1], hi_c[1] + 1):
-                for cz in range(lo_c[2], hi_c[2] + 1):
-                    count = _scan_cell(i, (cx * dims[1] + cy) * dims[2] + cz, cell_start,
-                                       cell_bodies, cell_position, cell_radius, position,
-                                       radius, eps, pair_j, count, capacity)
+@njit(cache=True)
+def _small_pairs(eps, dims, cell_start, cell_bodies, cell_position, cell_radius, found_i,
+                 found_j, count):
+    """Every pair of small bodies once: a body meets those after it in its own cell and all
+    in the neighbor cells after its cell in flat order (half of the 8 (2D) or 26 (3D)
+    neighbors). A cell is at least as wide as any small pair's reach, so the neighbors are
+    all there is to search, and reading the cell-ordered copies keeps the scan in cache."""
+    three = dims.shape[0] == 3
+    nz = dims[2] if three else 1
+    for cx in range(dims[0]):
+        for cy in range(dims[1]):
+            for cz in range(nz):
+                own = (cx * dims[1] + cy) * nz + cz
+                for s in range(cell_start[own], cell_start[own + 1]):
+                    # slot s in locals: the pair writes could alias the copies as far as the
+                    # compiler knows, and would make it load them again for every candidate
+                    x, y = cell_position[s, 0], cell_position[s, 1]
+                    z = cell_position[s, 2] if three else 0.0
+                    reach_s = cell_radius[s] + eps
+                    body = cell_bodies[s]
+                    for ox in range(0, 2):
+                        if cx + ox >= dims[0]:
+                            continue
+                        for oy in range(-1 if ox else 0, 2):
+                            if cy + oy < 0 or cy + oy >= dims[1]:
+                                continue
+                            for oz in range(-1 if three and (ox or oy) else 0, 2 if three else 1):
+                                if cz + oz < 0 or cz + oz >= nz:
+                                    continue
+                                other = ((cx + ox) * dims[1] + cy + oy) * nz + cz + oz
+                                first = s + 1 if other == own else cell_start[other]
+                                for t in range(first, cell_start[other + 1]):
+                                    dx = x - cell_position[t, 0]
+                                    dy = y - cell_position[t, 1]
+                                    d2 = dx * dx + dy * dy
+                                    if three:
+                                        dz = z - cell_position[t, 2]
+                                        d2 += dz * dz
+                                    reach = reach_s + cell_radius[t]
+                                    # _found written out: through the call this loop ran
+                                    # at half the speed (measured)
+                                    if d2 <= reach * reach:
+                                        if count < found_i.shape[0]:
+                                            j = cell_bodies[t]
+                                            found_i[count] = min(body, j)
+                                            found_j[count] = max(body, j)
+                                        count += 1
     return count
 
 
 @njit(cache=True)
 def find_pairs(position, radius, eps, large, small_radius, lo, cell, dims,
-               cell_start, cell_bodies, cell_position, cell_radius, pair_start, pair_j):
+               cell_start, cell_bodies, cell_position, cell_radius, found_i, found_j,
+               pair_start, pair_j):
     """All pairs i < j with |x_i - x_j| <= r_i + r_j + eps.
 
     Writes partners of body i to pair_j[pair_start[i]:pair_start[i+1]] (sorted) while they
     fit; returns the total count, which exceeds len(pair_j) on overflow (caller grows, reruns).
+    found_i, found_j: scratch of pair_j's length (the pairs as found, before their sort).
     """
     n, dim = position.shape
-    capacity = pair_j.shape[0]
+    count = _small_pairs(eps, dims, cell_start, cell_bodies, cell_position, cell_radius,
+                         found_i, found_j, 0)
     lo_c = np.empty(dim, np.int64)
     hi_c = np.empty(dim, np.int64)
-    count = 0
-    for i in range(n):
-        pair_start[i] = count
-        # any small partner's centre lies within r_i + small_radius + eps: for a small body
-        # that is its own and the adjacent cells, for a large one a wider block
+    for k in range(large.shape[0]):
+        i = large[k]
+        # a small partner's centre lies within r_i + small_radius + eps: a block of cells
         reach = radius[i] + small_radius + eps
         for d in range(dim):
             lo_c[d] = _cell_coord(position[i, d] - reach, lo, cell, dims, d)
             hi_c[d] = _cell_coord(position[i, d] + reach, lo, cell, dims, d)
         count = _scan_block(i, lo_c, hi_c, dims, cell_start, cell_bodies, cell_position,
-                            cell_radius, position, radius, eps, pair_j, count, capacity)
-        for k in range(large.shape[0]):
-            j = large[k]
-            if j > i:
-                count = _emit(i, j, position, radius, eps, pair_j, count, capacity)
-        # insertion sort of this body's partners: few entries, keeps keys sorted
-        end = min(count, capacity)
+                            cell_radius, position, radius, eps, found_i, found_j, count)
+        for m in range(k + 1, large.shape[0]):
+            j = large[m]
+            d2 = 0.0
+            for d in range(dim):
+                dx = position[i, d] - position[j, d]
+                d2 += dx * dx
+            reach = radius[i] + radius[j] + eps
+            if d2 <= reach * reach:
+                count = _found(i, j, found_i, found_j, count)
+    if count > pair_j.shape[0]:
+        return count
+    # grouped by the first body (a counting sort), each group sorted: keys (i, j) ascend
+    pair_start[:] = 0
+    for p in range(count):
+        pair_start[found_i[p] + 1] += 1
+    for i in range(n):
+        pair_start[i + 1] += pair_start[i]
+    for p in range(count):
+        i = found_i[p]
+        pair_j[pair_start[i]] = found_j[p]
+        pair_start[i] += 1
+    for i in range(n, 0, -1):          # back from each group's end to its start
+        pair_start[i] = pair_start[i - 1]
+    pair_start[0] = 0
+    for i in range(n):
         start = pair_start[i]
-        for a in range(start + 1, end):
+        for a in range(start + 1, pair_start[i + 1]):
             v = pair_j[a]
             b = a - 1
             while b >= start and pair_j[b] > v:
                 pair_j[b + 1] = pair_j[b]
                 b -= 1
             pair_j[b + 1] = v
-    pair_start[n] = count
+    return count
+
+
+@njit(cache=True, inline="always")
+def _scan_block(i, lo_c, hi_c, dims, cell_start, cell_bodies, cell_position, cell_radius,
+                position, radius, eps, found_i, found_j, count):
+    """Pairs of the large body i with the small bodies in the cell block [lo_c, hi_c]."""
+    dim = position.shape[1]
+    nz = dims[2] if dim == 3 else 1
+    for cx in range(lo_c[0], hi_c[0] + 1):
+        for cy in range(lo_c[1], hi_c[1] + 1):
+            for cz in range(lo_c[2], hi_c[2] + 1) if dim == 3 else range(0, 1):
+                flat = (cx * dims[1] + cy) * nz + cz
+                for s in range(cell_start[flat], cell_start[flat + 1]):
+                    d2 = 0.0
+                    for d in range(dim):
+                        dx = position[i, d] - cell_position[s, d]
+                        d2 += dx * dx
+                    reach = radius[i] + cell_radius[s] + eps
+                    if d2 <= reach * reach:
+                        count = _found(i, cell_bodies[s], found_i, found_j, count)
     return count
 
 

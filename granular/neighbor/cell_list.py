@@ -30,7 +30,7 @@ class CellList:
         n = self.radius.shape[0]
         self._classify(self.radius)
         self.pair_start = np.zeros(n + 1, np.int64)
-        self.pair_j = np.empty(pair_capacity or max(16, 8 * n), np.int64)
+        self._pair_buffers(pair_capacity or max(16, 8 * n))
         self.cell_bodies = np.empty(n, np.int64)
         self.body_cell = np.empty(n, np.int64)
         self.cell_position = np.empty((n, dim))
@@ -73,11 +73,17 @@ class CellList:
             count = _kernels.find_pairs(position, radius, eps, self.large,
                                         self.small_radius, lo, cell, dims, cell_start,
                                         self.cell_bodies, self.cell_position,
-                                        self.cell_radius, self.pair_start, self.pair_j)
+                                        self.cell_radius, self.found_i, self.found_j,
+                                        self.pair_start, self.pair_j)
             if count <= self.pair_j.shape[0]:
                 return self.pair_start, self.pair_j[:count]
             self.overflows += 1
-            self.pair_j = np.empty(2 * count, np.int64)
+            self._pair_buffers(2 * count)
+
+    def _pair_buffers(self, capacity: int) -> None:
+        self.pair_j = np.empty(capacity, np.int64)
+        self.found_i = np.empty(capacity, np.int64)   # the pairs as found, before their sort
+        self.found_j = np.empty(capacity, np.int64)
 
     def _grid(self, position, eps):
         small = position[self.is_small] if self.large.size else position
