@@ -57,21 +57,27 @@ def test_bed_study_converges_to_its_reference_and_reports_caps(tmp_path):
 
 
 def test_bed_knee_bounds_each_observable_on_its_own():
-    """The knee is the cheapest run with every error within its reading; an observable that no
-    run reads well (the chaotic energy history) is bounded by 1.5x its own best, and that
-    slack does not carry over to the others."""
+    """The knee is the cheapest run with every error within its reading; an observable that
+    the tightest run does not read well (the chaotic energy history) is bounded by 1.5x that
+    run's error, not by one lucky run's, and that slack does not carry over to the others."""
     from granular.bench.solvers import bed_knees
-    def run(seconds, packing, energy):
-        return dict(solver="dual", cone="exact", seconds_per_simulated_second=seconds,
-                    packing_error=packing, height_error=0.0, penetration_error=0.0,
-                    energy_error=energy)
+    def run(tolerance, seconds, packing, energy, penetration=0.0):
+        return dict(solver="dual", cone="exact", tolerance=tolerance, max_iterations=None,
+                    seconds_per_simulated_second=seconds, packing_error=packing,
+                    height_error=0.0, penetration_error=penetration, energy_error=energy)
     # the full-size study's pattern: energy never within 1%, packing within 1e-3 from 1e-3 on
-    loose, knee, tight = run(40.0, 1.55e-3, 0.022), run(94.0, 8.8e-5, 0.016), \
-        run(225.0, 6.1e-5, 0.026)
+    loose, knee, tight = run(1e-2, 40.0, 1.55e-3, 0.022), run(1e-3, 94.0, 8.8e-5, 0.016), \
+        run(1e-4, 225.0, 6.1e-5, 0.026)
     bed_knees([loose, knee, tight])
     assert [r["knee"] for r in (loose, knee, tight)] == [False, True, False]
     # with the packing fraction read well everywhere, the cheapest run within 1.5x of the
-    # best energy error is the knee
+    # tightest run's energy error is the knee
     loose["packing_error"] = 5e-4
     bed_knees([loose, knee, tight])
     assert [r["knee"] for r in (loose, knee, tight)] == [True, False, False]
+    # one run reading the energy within 1% by the divergence's luck does not make it the knee
+    # (the second study of 2026-12-22, fifth session); penetration decides between the rest
+    rows = [run(1e-3, 7.5, 2.1e-4, 0.0075, 0.96e-6), run(3e-3, 5.2, 8.2e-5, 0.0107, 3.2e-6),
+            run(5e-3, 4.0, 1.7e-4, 0.0115, 5.3e-6), run(1e-4, 21.0, 2.3e-4, 0.0137, 7e-8)]
+    bed_knees(rows)
+    assert [r["knee"] for r in rows] == [False, True, False, False]

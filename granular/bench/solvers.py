@@ -369,11 +369,15 @@ def _bed_reference(n, settle, shakes, solver, tolerance, cache_dir, log):
 
 def bed_knees(rows):
     """Per (solver, cone): the cheapest run whose every observable error is within what a
-    user reads (BED_READING), or, for an observable no run of the family reads that well,
-    within 1.5x of the family's best error in it. Per observable, not one score for all: the
-    energy history's error is set by the runs' chaotic divergence (it stops falling at 1e-3 on
-    the 1000-sphere bed), and one slack for every observable let it excuse a packing fraction
-    off in the third decimal. Marks row['knee']; row['score'] is the largest error / reading."""
+    user reads (BED_READING), or, for an observable the family's tightest run (smallest
+    tolerance, then largest cap) does not read that well, within 1.5x of that run's error:
+    what a tighter solve no longer changes is the runs' chaotic divergence, not the solver's
+    error. Per observable, not one score for all: one slack for every observable let the
+    energy history excuse a packing fraction off in the third decimal. Bounded by the
+    tightest run, not by the family's best: on the 1000-sphere bed the energy error went
+    0.75 / 1.07 / 1.37 / 1.52 % at 1e-3 / 3e-3 / 1e-4 / 1e-5, so the best was one lucky run,
+    and bounding by it made that run the knee. Marks row['knee']; row['score'] is the
+    largest error / reading."""
     for row in rows:
         row["knee"] = False
         errors = [row[k] for k in BED_READING]
@@ -384,8 +388,9 @@ def bed_knees(rows):
                   and r["score"] is not None]
         if not scored:
             continue
-        bound = {k: max(reading, 1.5 * min(r[k] for r in scored))
-                 for k, reading in BED_READING.items()}
+        tightest = min(scored, key=lambda r: (r["tolerance"],
+                                              -(r.get("max_iterations") or np.inf)))
+        bound = {k: max(reading, 1.5 * tightest[k]) for k, reading in BED_READING.items()}
         knee = min((r for r in scored if all(r[k] <= bound[k] for k in bound)),
                    key=lambda r: r["seconds_per_simulated_second"])
         knee["knee"] = True
