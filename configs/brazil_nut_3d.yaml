@@ -17,6 +17,7 @@ run:
   duration: 20.0
   epsilon: 0.003
   cone: exact
-  # auto: the dual solver at 1e-3, the knee of the 1000-sphere accuracy study (docs/solvers.md)
+  # auto: the dual solver at 1e-3 for this h, the knee of the 1000-sphere accuracy study
+  # (3e-3 at its h = 1/300 s, tighter in proportion for longer steps: docs/solvers.md)
   solver: {name: auto}
 output: {frame_interval: 0.05}

@@ -35,4 +35,5 @@ def hard_case_solver(request, monkeypatch):
     solver_by_name(name, dim=3)     # an unknown name fails here, before any test runs
     monkeypatch.setattr(Simulation, "default_solver", staticmethod(
         lambda model, settings: solver_by_name(name, tolerance, dim=model.dim,
-                                               cone=settings.cone)))
+                                               cone=settings.cone,
+                                               step_size=settings.step_size)))

@@ -376,12 +376,17 @@ def test_scaled_warm_start_minimises_the_dual_objective():
 
 def test_auto_picks_a_real_solver_and_config_defaults_keep_the_solvers_own():
     """run.solver.name defaults to auto; auto returns a real solver chosen by dimension and
-    cone; a null tolerance or iteration limit leaves the chosen solver's own default."""
+    cone; a null tolerance or iteration limit leaves the chosen solver's own default. On the
+    3D exact cone its tolerance is the shaken-bed knee at that study's step, tighter in
+    proportion for longer steps (the run's step size reaches it from the config)."""
     from granular.config.loader import load_config
     from granular.driver import make_simulation
     from granular.qp import DualSolver, GaussSeidelSettings, solver_by_name
     exact_3d = solver_by_name("auto", dim=3, cone="exact")
-    assert exact_3d.name == "dual" and exact_3d.settings.tolerance == 1e-3
+    assert exact_3d.name == "dual" and exact_3d.settings.tolerance == 3e-3
+    for h, tolerance in ((1e-3, 3e-3), (1 / 300, 3e-3), (1 / 150, 1.5e-3), (1e-2, 1e-3)):
+        chosen = solver_by_name("auto", dim=3, cone="exact", step_size=h)
+        assert chosen.settings.tolerance == pytest.approx(tolerance, rel=1e-12)
     assert solver_by_name("auto", dim=3, cone="exact", tolerance=1e-5).settings.tolerance == 1e-5
     for dim, cone in ((3, "polyhedral"), (2, "exact"), (2, "polyhedral")):
         chosen = solver_by_name("auto", dim=dim, cone=cone)
@@ -391,11 +396,12 @@ def test_auto_picks_a_real_solver_and_config_defaults_keep_the_solvers_own():
     config = load_config({"dim": 3, "bodies": [{"kind": "single", "position": [0, 0, 0.1],
                                                 "radius": 0.01}],
                           "container": {"kind": "floor", "lower": [0, 0, 0]},
-                          "run": {"step_size": 1e-3, "duration": 0.01, "cone": "exact"}})
+                          "run": {"step_size": 0.01, "duration": 0.02, "cone": "exact"}})
     assert config["run"]["solver"]["name"] == "auto"
     assert config["run"]["solver"]["tolerance"] is None
     model, state = granular.scene.from_config.build_scene(config).build()
     sim = make_simulation(config, model, state)
-    assert isinstance(sim.solver, DualSolver) and sim.solver.settings.tolerance == 1e-3
+    assert isinstance(sim.solver, DualSolver)
+    assert sim.solver.settings.tolerance == pytest.approx(1e-3, rel=1e-12)
     assert solver_by_name("gauss_seidel").settings == GaussSeidelSettings()
     assert solver_by_name("dual", None, None).settings.tolerance == DualSolver().settings.tolerance

@@ -149,7 +149,8 @@ SETTLE = Section("settle", "A first phase with the drive off, for poured or loos
 SOLVER = Section("solver", "The QP solver of eq. (16) (docs/solvers.md). Each solver has its "
                  "own tolerance, iteration limit and retry; null keeps the solver's own.", [
     Field("name", "choice", "auto: chosen by dimension and cone (the dual solver; on the 3D exact cone at "
-          "tolerance 1e-3 unless set, its measured knee; qp/auto.py); gauss_seidel: projected Gauss-Seidel with exact "
+          "its measured knee unless a tolerance is set: 3e-3 x min(1, (1/300 s) / run.step_size), "
+          "1e-3 at h = 10 ms; qp/auto.py); gauss_seidel: projected Gauss-Seidel with exact "
           "local solves (eq. 16 or 18); dual: matrix-free accelerated projected gradient on "
           "the dual (eq. 16 or 18); osqp: OSQP on the polyhedral QP (eq. 16); clarabel: "
           "interior point (eq. 16 or 18, the accuracy reference); interior_point: matrix-free "

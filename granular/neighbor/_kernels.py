@@ -53,6 +53,16 @@ def bin_bodies(position, radius, is_small, lo, cell, dims, cell_start, cell_bodi
 
 
 @njit(cache=True, inline="always")
+def _close(x, i, y, j, reach):
+    """|x_i - y_j| <= reach (rows of two position arrays)."""
+    d2 = 0.0
+    for d in range(x.shape[1]):
+        dx = x[i, d] - y[j, d]
+        d2 += dx * dx
+    return d2 <= reach * reach
+
+
+@njit(cache=True, inline="always")
 def _found(i, j, found_i, found_j, count):
     """Record the pair {i, j} as (min, max) while it fits; the new count."""
     if count < found_i.shape[0]:
@@ -137,12 +147,7 @@ def find_pairs(position, radius, eps, large, small_radius, lo, cell, dims,
                             cell_radius, position, radius, eps, found_i, found_j, count)
         for m in range(k + 1, large.shape[0]):
             j = large[m]
-            d2 = 0.0
-            for d in range(dim):
-                dx = position[i, d] - position[j, d]
-                d2 += dx * dx
-            reach = radius[i] + radius[j] + eps
-            if d2 <= reach * reach:
+            if _close(position, i, position, j, radius[i] + radius[j] + eps):
                 count = _found(i, j, found_i, found_j, count)
     if count > pair_j.shape[0]:
         return count
@@ -182,28 +187,18 @@ def _scan_block(i, lo_c, hi_c, dims, cell_start, cell_bodies, cell_position, cel
             for cz in range(lo_c[2], hi_c[2] + 1) if dim == 3 else range(0, 1):
                 flat = (cx * dims[1] + cy) * nz + cz
                 for s in range(cell_start[flat], cell_start[flat + 1]):
-                    d2 = 0.0
-                    for d in range(dim):
-                        dx = position[i, d] - cell_position[s, d]
-                        d2 += dx * dx
-                    reach = radius[i] + cell_radius[s] + eps
-                    if d2 <= reach * reach:
+                    if _close(position, i, cell_position, s, radius[i] + cell_radius[s] + eps):
                         count = _found(i, cell_bodies[s], found_i, found_j, count)
     return count
 
 
 @njit(cache=True)
 def brute_force(position, radius, eps, out_i, out_j):
-    n, dim = position.shape
+    n = position.shape[0]
     count = 0
     for i in range(n):
         for j in range(i + 1, n):
-            d2 = 0.0
-            for d in range(dim):
-                dx = position[i, d] - position[j, d]
-                d2 += dx * dx
-            reach = radius[i] + radius[j] + eps
-            if d2 <= reach * reach:
+            if _close(position, i, position, j, radius[i] + radius[j] + eps):
                 if count < out_i.shape[0]:
                     out_i[count] = i
                     out_j[count] = j

@@ -56,7 +56,8 @@ def dual_settings(config: dict, dim: int):
 
     run = config["run"]
     solver = solver_by_name(run["solver"]["name"], run["solver"]["tolerance"],
-                            run["solver"]["max_iterations"], dim=dim, cone=run["cone"])
+                            run["solver"]["max_iterations"], dim=dim, cone=run["cone"],
+                            step_size=run["step_size"])
     if solver.name != "dual":
         raise ConfigError(f"run.solver.name: got {run['solver']['name']!r}; a run over MPI "
                           f"ranks solves with 'dual' (or 'auto'), whose products distribute "

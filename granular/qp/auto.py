@@ -16,9 +16,15 @@ by side (docs/solvers.md, "Choosing a solver" and "What accuracy costs on the sh
   iterative); since 2026-12-21 the 3D facets run on the block passes (the facet form,
   docs/solvers.md), 2.2-2.5x faster per solve than those CSC figures' path.
 * exact cone (eq. 18), 2D: the same (the 2D exact cone is the two-facet polyhedral one).
-* exact cone, 3D: the dual solver at relative tolerance 1e-3 unless the config sets one: the
-  knee of the shaken-bed study, where packing fraction, intruder height and penetration are
-  within what a user reads. Since its block form and block-Jacobi preconditioner (issue 11)
+* exact cone, 3D: the dual solver at relative tolerance 3e-3 x min(1, h_study / h) unless the
+  config sets one (h_study = 1/300 s, the shaken-bed study's step): the knee of that study,
+  where packing fraction, intruder height and penetration are within what a user reads
+  (3e-3 at h_study since 2026-12-22; 1e-3 before, when the knee rule let one run's lucky
+  energy error set it). A velocity error closes contacts by h times it a step, so a longer
+  step needs a tighter solve for the same penetration: the same bed at h = 1/150 s has its
+  knee at 1.5e-3 (3e-3 overlaps by 5.8 um, past the 5 um reading), and the 3D Brazil-nut
+  preset (h = 10 ms) keeps 1e-3, at which its largest overlap is 0.2 % of a radius (3e-3:
+  0.6 %). Shorter steps keep the study's 3e-3: no study measured looser tolerances there. Since its block form and block-Jacobi preconditioner (issue 11)
   it stops on the same relative residual, so the knee keeps its meaning, and it costs 2.5x
   less per iteration and 1.6x fewer iterations on the shaken bed than the CSC iteration the
   study measured. Gauss-Seidel plateaus near 3e-3 once the bed is shaken: it ended a fifth
@@ -31,21 +37,24 @@ says which one ran).
 from __future__ import annotations
 
 # the knee tolerances of the dual solver (docs/solvers.md): 3D exact-cone beds (the
-# shaken-bed study), everything else (the Brazil-nut work-precision study, 2D and 3D facets)
-EXACT_3D_TOLERANCE = 1e-3
+# shaken-bed study, at its step EXACT_3D_STEP), everything else (the Brazil-nut
+# work-precision study, 2D and 3D facets)
+EXACT_3D_TOLERANCE = 3e-3
+EXACT_3D_STEP = 1.0 / 300.0
 TOLERANCE = 1e-5
 
 
-def auto_choice(dim: int, cone: str) -> tuple[str, float | None]:
+def auto_choice(dim: int, cone: str, step_size: float | None = None) -> tuple[str, float]:
     """The solver name `auto` stands for, and the tolerance it uses when the config gives
-    none (None: the solver's own default)."""
+    none; step_size None: the shaken-bed study's own."""
     if cone == "exact" and dim == 3:
-        return "dual", EXACT_3D_TOLERANCE
+        h = EXACT_3D_STEP if step_size is None else float(step_size)
+        return "dual", EXACT_3D_TOLERANCE * min(1.0, EXACT_3D_STEP / h)
     return "dual", TOLERANCE
 
 
 def auto_solver(dim: int, cone: str, tolerance: float | None = None,
-                max_iterations: int | None = None):
+                max_iterations: int | None = None, step_size: float | None = None):
     from . import solver_by_name
-    name, knee = auto_choice(dim, cone)
+    name, knee = auto_choice(dim, cone, step_size)
     return solver_by_name(name, knee if tolerance is None else tolerance, max_iterations)
