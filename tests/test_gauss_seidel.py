@@ -384,6 +384,9 @@ def test_auto_picks_a_real_solver_and_config_defaults_keep_the_solvers_own():
     from granular.qp import DualSolver, GaussSeidelSettings, solver_by_name
     exact_3d = solver_by_name("auto", dim=3, cone="exact")
     assert exact_3d.name == "dual" and exact_3d.settings.tolerance == 3e-3
+    from granular.bench.step import SHAKEN_BED_STEP
+    from granular.qp.auto import EXACT_3D_STEP
+    assert EXACT_3D_STEP == SHAKEN_BED_STEP       # the knee's step is the study's
     for h, tolerance in ((1e-3, 3e-3), (1 / 300, 3e-3), (1 / 150, 1.5e-3), (1e-2, 1e-3)):
         chosen = solver_by_name("auto", dim=3, cone="exact", step_size=h)
         assert chosen.settings.tolerance == pytest.approx(tolerance, rel=1e-12)

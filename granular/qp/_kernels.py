@@ -246,9 +246,10 @@ kernel that is not inlined makes the caller uncachable.
 
     Entry of row k of contact c in column j of body a sits at col_ptr[j] + offset_a[c] + k:
     straight into place, no intermediate CSR; write_matrix False writes the bounds alone (a
-    QP whose solver reads the sphere form leaves A unwritten: assembly.ContactQP). Bound of a row: min(-Phi/h, max_recovery) when
-    the row carries the gap (eq. 16; eq. 18: the normal row), plus u . v_wall (and, for a
-    family with spins, spin . w_wall) for a wall contact. `arguments` are write_rows'.
+    QP whose solver reads the sphere form leaves A unwritten: assembly.AssembledQP). Bound
+    of a row: min(-Phi/h, max_recovery) when the row carries the gap (eq. 16; eq. 18: the
+    normal row), plus u . v_wall (and, for a family with spins, spin . w_wall) for a wall
+    contact. `arguments` are write_rows'.
     """
     (body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets, rolling_facets,
      wall_velocity, wall_spin, inv_sqrt_mass, row_start, angular, offset_a, offset_b, col_ptr,

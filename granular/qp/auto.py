@@ -24,12 +24,13 @@ by side (docs/solvers.md, "Choosing a solver" and "What accuracy costs on the sh
   step needs a tighter solve for the same penetration: the same bed at h = 1/150 s has its
   knee at 1.5e-3 (3e-3 overlaps by 5.8 um, past the 5 um reading), and the 3D Brazil-nut
   preset (h = 10 ms) keeps 1e-3, at which its largest overlap is 0.2 % of a radius (3e-3:
-  0.6 %). Shorter steps keep the study's 3e-3: no study measured looser tolerances there. Since its block form and block-Jacobi preconditioner (issue 11)
-  it stops on the same relative residual, so the knee keeps its meaning, and it costs 2.5x
-  less per iteration and 1.6x fewer iterations on the shaken bed than the CSC iteration the
-  study measured. Gauss-Seidel plateaus near 3e-3 once the bed is shaken: it ended a fifth
-  of the study's steps at its sweep cap, and 8 of the first 55 steps of the 3D Brazil nut
-  went to the Clarabel fallback, so auto does not choose it; it stays available by name.
+  0.6 %). Shorter steps keep the study's 3e-3: no study measured looser tolerances there.
+  Since its block form and block-Jacobi preconditioner (issue 11) it stops on the same
+  relative residual, so the knee keeps its meaning, and it costs 2.5x less per iteration and
+  1.6x fewer iterations on the shaken bed than the CSC iteration the study measured.
+  Gauss-Seidel plateaus near 3e-3 once the bed is shaken: it ended a fifth of the study's
+  steps at its sweep cap, and 8 of the first 55 steps of the 3D Brazil nut went to the
+  Clarabel fallback, so auto does not choose it; it stays available by name.
 
 The factory returns the chosen solver itself (its name is the real solver's, so log.jsonl
 says which one ran).
