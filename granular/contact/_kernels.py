@@ -35,8 +35,8 @@ def build_contacts(position, velocity, velocity_after, radius, material, frictio
     count = 0
     for a in range(n):
         # the pair's terms in locals: a store to the outputs could alias the inputs as far as
-        # the compiler knows, and made it load them again for every candidate (a scratch
-        # direction array ran this loop at half the speed)
+        # the compiler knows, and made it load them again for every candidate (with a scratch
+        # direction array a call took 0.41 instead of 0.35 ms on the 3D Brazil nut)
         xa, ya = position[a, 0], position[a, 1]
         za = position[a, 2] if three else 0.0
         for s in range(pair_start[a], pair_start[a + 1]):
