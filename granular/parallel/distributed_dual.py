@@ -118,8 +118,7 @@ class DistributedDual:
         top = self._max(float(work[:n].max(initial=0.0)))
         omega = 1.0 / top if top > 0.0 else 1.0
         kernels.times_minus(qp.col_ptr, qp.row_index, qp.values, -qp.q, np.zeros(n), work[:n])
-        v_ref = self._max(max(float(np.max(np.abs(qp.lower), initial=0.0)),
-                              float(np.max(np.abs(work[:n]), initial=0.0))))
+        v_ref = self._max(max(_largest(qp.lower), _largest(work[:n])))
         v_ref = v_ref if v_ref > 0.0 else 1.0
         threshold = stopping_threshold(s.tolerance, v_ref, omega, self._max(_largest(qp.q)))
         gamma = np.array(warm_impulse, dtype=float, copy=True)

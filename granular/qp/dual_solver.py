@@ -140,6 +140,11 @@ def residual_scale_omega(qp, out) -> float:
     return 1.0 / top if top > 0.0 else 1.0
 
 
+def _largest(v: np.ndarray) -> float:
+    """|v|_inf (0 for an empty v)."""
+    return float(np.max(np.abs(v), initial=0.0))
+
+
 def contact_residuals(qp, x: np.ndarray, impulse: np.ndarray) -> dict:
     """One measure for every solver's (x, gamma) on a ContactQP (infinity norms, m/s):
     natural_map: max_c |(gamma - P_K(gamma - omega (A x - l)))_c| / omega;
@@ -158,7 +163,7 @@ def contact_residuals(qp, x: np.ndarray, impulse: np.ndarray) -> dict:
                                   x_of_gamma)
     v_ref = _reference_velocity(qp)
     return dict(natural_map=float(natural),
-                stationarity=float(np.max(np.abs(x - x_of_gamma), initial=0.0)),
+                stationarity=_largest(x - x_of_gamma),
                 cone=float(kernels.cone_violation(g, qp.row_start, mu, exact)),
                 relative=float(natural / v_ref))
 
@@ -183,13 +188,8 @@ def _reference_velocity(qp, work=None) -> float:
     work = np.empty(qp.n_rows) if work is None else work
     zero = np.zeros(qp.n_rows)
     kernels.times_minus(qp.col_ptr, qp.row_index, qp.values, -qp.q, zero, work)
-    v_ref = max(float(np.max(np.abs(qp.lower), initial=0.0)),
-                float(np.max(np.abs(work), initial=0.0)))
+    v_ref = max(_largest(qp.lower), _largest(work))
     return v_ref if v_ref > 0.0 else 1.0
-
-
-def _largest(v: np.ndarray) -> float:
-    return float(np.max(np.abs(v), initial=0.0))
 
 
 def with_body_form(ops, blocks: ContactBlocks):
@@ -369,7 +369,7 @@ class DualSolver:
                                                       qp.lower, precondition, scaled, scale,
                                                       inverse, lower, cone_mu)
         omega = 1.0 / largest if largest > 0.0 else 1.0
-        v_ref = max(free, float(np.max(np.abs(qp.lower), initial=0.0)))
+        v_ref = max(free, _largest(qp.lower))
         ops = (3, *_NO_BLOCKS, qp.row_start, pair, scaled)
         return ops, omega, (v_ref if v_ref > 0.0 else 1.0), scale, inverse, lower, cone_mu
 
