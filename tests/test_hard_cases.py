@@ -38,6 +38,7 @@ import yaml
 import granular
 from granular import Scene, Simulation, SimulationError, cli, driver
 from granular.config import load_config
+from granular.scene.from_config import build_scene
 from granular.io.hdf5 import TrajectoryWriter, committed_frames, open_trajectory
 from granular.paper import PlanarSimulation, PlanarSystem, Plane, bar
 from granular.qp import QPAssembler
@@ -608,6 +609,18 @@ def small_config(**run):
         "output": {"frame_interval": 0.025, "checkpoint_frames": 2, "vtk": False,
                    "plots": False},
     }
+
+
+@pytest.mark.parametrize("field, body", [("position", 3), ("angular_velocity", 11),
+                                         ("orientation", 0)])
+def test_a_non_finite_state_stops_the_step_naming_body_and_field(field, body):
+    model, state = build_scene(load_config(small_config())).build()
+    sim = Simulation(model, state, step_size=0.005)
+    sim.run(2)
+    getattr(sim.state, field)[body, -1] = np.inf
+    with pytest.raises(SimulationError, match=f"^step 2 .*: body {body} has a non-finite "
+                                              f"{field} "):
+        sim.step()
 
 
 def test_nan_stops_the_run_naming_body_and_step_after_checkpoint(tmp_path, monkeypatch):

@@ -35,11 +35,6 @@ def speeds(velocity: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("ij,ij->i", velocity, velocity))
 
 
-def _speed_about_mean(velocity: np.ndarray) -> np.ndarray:
-    """|v_i - mean v| per body."""
-    return speeds(velocity - velocity.mean(axis=0))
-
-
 def warm_start_data(keys, row_start, impulse, normal) -> dict:
     """A stepper's warm start as checkpoints keep it (warm_ + each name): the contacts' keys,
     row_start and impulses, and their normals, which turn the friction impulses into the
@@ -147,6 +142,7 @@ class Simulation:
         self._static_wall_velocity = np.zeros((model.walls.count, model.dim))
         self._wall_motion_at = (None,)
         self._gravity_magnitude = float(np.linalg.norm(model.gravity))
+        self._margin = np.empty(model.body_count)        # _travel's, reused every search
         self._previous_keys = np.zeros(0, np.int64)
         self._previous_row_start = np.zeros(1, np.int64)
         self._previous_impulse = np.zeros(0)
@@ -200,42 +196,33 @@ class Simulation:
             raise ValueError("epsilon must be given for a scene of point masses (radius 0)")
         return DEFAULT_EPSILON_FRACTION * float(np.median(positive))
 
-    def body_margins(self, velocity_after=None) -> np.ndarray | None:
-        """Per-body growth of the neighbor search's reach this step (adaptive_epsilon): the
-        distance the body can travel relative to the bodies' mean motion, h (|v_i - v_mean| +
-        h |g|). A pair closes by at most h |v_i - v_j|, no more than the sum of its two
-        margins, so every pair that could close within the step is a candidate, and a bed
-        shaken or falling as one keeps small cells (to |v_i| alone the 2D quickstart's box,
-        at up to 9 m/s, made cells of a metre). The contact kernel keeps the candidates
-        whose closing speed can bring them within eps, and tests every body against the walls
-        on their relative velocity. velocity_after: the larger of the two velocities'
-        spreads. None when off."""
+    def _travel(self, velocity_after=None) -> tuple[np.ndarray | None, float]:
+        """(margins, reach) of the neighbor search this step (adaptive_epsilon; (None, eps)
+        when off). margins: each body's growth of the search's reach, the distance it can
+        travel relative to the bodies' mean motion, h (|v_i - v_mean| + h |g|). A pair closes
+        by at most h |v_i - v_j|, no more than the sum of its two margins, so every pair that
+        could close within the step is a candidate, and a bed shaken or falling as one keeps
+        small cells (to |v_i| alone the 2D quickstart's box, at up to 9 m/s, made cells of a
+        metre). The contact kernel keeps the candidates whose closing speed can bring them
+        within eps, and tests every body against the walls on their relative velocity.
+        reach: eps plus twice the largest travel of a body, h (|v_i| + h |g|): the widest
+        eps-active range a contact with a still or moving boundary can need (StepContext.
+        reach, which the drum's contacts use). velocity_after (the recheck): of both
+        velocities, the larger."""
         if not self.settings.adaptive_epsilon or self.model.body_count == 0:
-            return None
-        speed = _speed_about_mean(self.state.velocity)
-        if velocity_after is not None:
-            speed = np.maximum(speed, _speed_about_mean(velocity_after))
-        return self.step_size * (speed + self.step_size * self._gravity_magnitude)
-
-    def _reach(self, velocity_after=None) -> float:
-        """eps plus twice the largest travel of a body this step, h (|v_i| + h |g|) (of both
-        velocities): the widest eps-active range a contact with a still or moving boundary
-        can need (StepContext.reach, which the drum's contacts use)."""
-        if not self.settings.adaptive_epsilon or self.model.body_count == 0:
-            return self.epsilon
-        speed = speeds(self.state.velocity).max()
-        if velocity_after is not None:
-            speed = max(speed, speeds(velocity_after).max())
+            return None, self.epsilon
         h = self.step_size
-        return self.epsilon + 2.0 * h * (float(speed) + h * self._gravity_magnitude)
+        after = self.state.velocity[:0] if velocity_after is None else velocity_after
+        fastest = _kernels.travel(self.state.velocity, after, h, self._gravity_magnitude,
+                                  self._margin)
+        return self._margin, self.epsilon + 2.0 * h * (fastest + h * self._gravity_magnitude)
 
     def _check_finite_state(self) -> None:
         state = self.state
         for name in ("position", "velocity", "angular_velocity", "orientation"):
             values = getattr(state, name)
-            bad = ~np.all(np.isfinite(values), axis=1)
-            if bad.any():
-                body = int(np.flatnonzero(bad)[0])
+            body = _kernels.first_non_finite_row(values)
+            if body >= 0:
                 raise SimulationError(f"step {self.step_count} (t={state.time:.6g} s): body "
                                       f"{body} has a non-finite {name} {values[body].tolist()}")
 
@@ -341,7 +328,7 @@ class Simulation:
         after = np.ascontiguousarray(
             v_new.reshape(model.body_count, model.dof_per_body)[:, :model.dim])
         ctx, found = self._find_contacts(finder, after,
-                                         self._pairs_may_close(after - self.state.velocity))
+                                         self._pairs_may_close(after, self.state.velocity))
         union = merge_kept(contacts, found, model.walls.count)
         index, _ = match_previous(contacts.key, union.key)
         new = np.flatnonzero(index < 0)
@@ -357,15 +344,15 @@ class Simulation:
             return None
         return ctx, union
 
-    def _pairs_may_close(self, change) -> bool:
+    def _pairs_may_close(self, after, before) -> bool:
         """Whether a pair the neighbor search did not propose could end the step overlapping.
         Such a pair was not active, Phi > eps + h max(0, c) with c its closing speed at the
         start, and overlaps at the end, Phi < h c' with c' the solved one's: so
         h (c' - c) > eps, and c' - c <= |dv_a - dv_b| <= 2 max_i |dv_i - mean dv| (dv the
-        step's change of velocity). A bed pushed as one, or falling, changes its velocities
-        alike and needs no new search; the walls' contacts are rechecked in any case."""
-        spread = np.sqrt(np.sum((change - change.mean(axis=0))**2, axis=1)).max()
-        return 2.0 * self.step_size * spread > self.epsilon
+        step's change of velocity, after - before). A bed pushed as one, or falling, changes
+        its velocities alike and needs no new search; the walls' contacts are rechecked in any
+        case."""
+        return 2.0 * self.step_size * _kernels.largest_spread(after, before) > self.epsilon
 
     def _wall_motion(self, t: float):
         """The walls' points at t and their mean velocity over the step (kept for t: a step's
@@ -384,7 +371,7 @@ class Simulation:
         search=False keeps the neighbor search's last candidate pairs."""
         model, state, h = self.model, self.state, self.step_size
         wall_point, wall_velocity = self._wall_motion(state.time)
-        margin = self.body_margins(velocity_after)
+        margin, reach = self._travel(velocity_after)
         if search:
             self._pairs = self.cell_list.update(state.position, self.epsilon, margin)
         pair_start, pair_j = self._pairs
@@ -395,7 +382,7 @@ class Simulation:
             state.velocity, wall_velocity, h if adaptive else 0.0,
             h * h * self._gravity_magnitude if adaptive else 0.0, velocity_after)
         ctx = StepContext(t=state.time, step_size=h, state=state,
-                          reach=self._reach(velocity_after),
+                          reach=reach,
                           wall_velocity=wall_velocity)
         for effect in self._hooks["extra_contacts"]:
             contacts = effect.extra_contacts(ctx, contacts)
@@ -468,15 +455,13 @@ class Simulation:
         """A step's velocities (rim speed for spins) stay below SPEED_LIMIT and its impulses
         finite, or the run stops before the state takes them."""
         model = self.model
-        v = v_new.reshape(model.body_count, model.dof_per_body)
-        speed = np.maximum(np.abs(v[:, :model.dim]).max(axis=1),
-                           np.abs(v[:, model.dim:]).max(axis=1) * model.radius)
-        if speed.max() > SPEED_LIMIT:
-            bad = int(np.argmax(speed))
+        speed, bad = _kernels.fastest_rim(v_new.reshape(model.body_count, model.dof_per_body),
+                                          model.dim, model.radius)
+        if speed > SPEED_LIMIT:
             raise SimulationError(f"step {self.step_count}: body {bad} would move at "
-                                  f"{speed[bad]:.3g} m/s, faster than light: the scene has blown "
+                                  f"{speed:.3g} m/s, faster than light: the scene has blown "
                                   f"up (gravity, drive or recovery speed too large?)")
-        if not np.all(np.isfinite(impulse)):
+        if _kernels.first_non_finite_row(impulse.reshape(-1, 1)) >= 0:
             raise SimulationError(f"step {self.step_count}: non-finite contact impulse")
 
     def _integrate(self, v_new) -> None:

@@ -11,6 +11,49 @@ import numpy as np
 from numba import njit
 
 
+@njit(cache=True)
+def classify(reach_radius, factor, is_small, large):
+    """CellList's split of the bodies: small (binned) where the reach radius is at most
+    `factor` x the median one, large (queried) otherwise. Fills is_small and large[:count];
+    returns (count of large bodies, the largest small reach radius). One pass of compiled
+    code: the numpy version's median, masks and index lists were ~0.15 ms a search."""
+    n = reach_radius.shape[0]
+    median = np.median(reach_radius) if n else 0.0
+    threshold = factor * median if median > 0.0 else np.inf
+    count = 0
+    small_radius = 0.0
+    for i in range(n):
+        r = reach_radius[i]
+        is_small[i] = r <= threshold
+        if is_small[i]:
+            if r > small_radius:
+                small_radius = r
+        else:
+            large[count] = i
+            count += 1
+    return count, small_radius
+
+
+@njit(cache=True)
+def small_bounds(position, is_small, lo, hi):
+    """lo, hi = the bounding box of the small bodies' centres (of all, where none is small)."""
+    n, dim = position.shape
+    any_small = False
+    for i in range(n):
+        any_small = any_small or is_small[i]
+    for d in range(dim):
+        lo[d] = np.inf
+        hi[d] = -np.inf
+    for i in range(n):
+        if is_small[i] or not any_small:
+            for d in range(dim):
+                x = position[i, d]
+                if x < lo[d]:
+                    lo[d] = x
+                if x > hi[d]:
+                    hi[d] = x
+
+
 @njit(cache=True, inline="always")
 def _cell_coord(x, lo, cell, dims, d):
     c = int((x - lo[d]) / cell)

@@ -28,6 +28,10 @@ class CellList:
         self.radius = np.ascontiguousarray(radius, dtype=float)
         self.dim = dim
         n = self.radius.shape[0]
+        self.is_small = np.empty(n, np.bool_)
+        self._large = np.empty(n, np.int64)
+        self._lo = np.empty(dim)
+        self._hi = np.empty(dim)
         self._classify(self.radius)
         self.pair_start = np.zeros(n + 1, np.int64)
         self._pair_buffers(pair_capacity or max(16, 8 * n))
@@ -41,12 +45,9 @@ class CellList:
     def _classify(self, reach_radius: np.ndarray) -> None:
         """Bodies whose search radius exceeds LARGE_BODY_FACTOR x the median one are
         queried, not binned."""
-        median = float(np.median(reach_radius)) if reach_radius.shape[0] else 0.0
-        threshold = LARGE_BODY_FACTOR * median if median > 0 else np.inf
-        self.is_small = reach_radius <= threshold
-        self.large = np.flatnonzero(~self.is_small).astype(np.int64)
-        self.small_radius = float(reach_radius[self.is_small].max()) \
-            if self.is_small.any() else 0.0
+        count, self.small_radius = _kernels.classify(reach_radius, LARGE_BODY_FACTOR,
+                                                     self.is_small, self._large)
+        self.large = self._large[:count]
 
     def update(self, position: np.ndarray, eps: float,
                margin: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -86,11 +87,8 @@ class CellList:
         self.found_j = np.empty(capacity, np.int64)
 
     def _grid(self, position, eps):
-        small = position[self.is_small] if self.large.size else position
-        if small.shape[0] == 0:
-            small = position
-        lo = small.min(axis=0)
-        hi = small.max(axis=0)
+        lo, hi = self._lo, self._hi
+        _kernels.small_bounds(position, self.is_small, lo, hi)
         cell = max(2.0 * self.small_radius + eps, 1e-12)
         extent = np.maximum(hi - lo, 0.0)
         limit = MAX_CELLS_PER_BODY * position.shape[0] + 64

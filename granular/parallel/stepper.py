@@ -3,8 +3,8 @@
 Each rank owns the bodies whose centres lie in its box (parallel/domain.py) and holds, every
 step, ghost copies of the other ranks' bodies within reach of its box: 2 r_max + epsilon plus
 twice the largest adaptive margin h (|v| + h |g|) of the step (a bound of the one-rank cell
-list's reach, integrate/stepper.py `body_margins`), so every pair one of its bodies can touch
-is on the rank. A step on each rank:
+list's reach, integrate/stepper.py `Simulation._travel`), so every pair one of its bodies can
+touch is on the rank. A step on each rank:
 
 1. ghosts from the partners (halo.exchange); the rank's bodies and ghosts, ordered by global
    id, form a local Model, so the cell list, the contact kernel and the row kernels run
@@ -166,7 +166,7 @@ class DistributedSimulation:
 
     # ---- one step --------------------------------------------------------------------------
     def _margins(self, velocity) -> np.ndarray | None:
-        """h (|v| + h |g|) for the given bodies: Simulation.body_margins measures |v| about
+        """h (|v| + h |g|) for the given bodies: Simulation._travel measures |v| about
         the bodies' mean velocity, which the ranks would have to agree on first; |v| itself
         bounds that (a pair closes by at most h |v_i - v_j| <= h (|v_i| + |v_j|))."""
         if not self.settings.adaptive_epsilon:
