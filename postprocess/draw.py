@@ -50,6 +50,7 @@ class SceneBuilder:
             np.zeros(trajectory.frame_count)
         self.cutaway = cutaway and trajectory.dim == 3
         self._pad3 = pad3
+        self._bounds = None
         self.surfaces = None
         if trajectory.wall_normal.shape[0]:
             walls = SimpleNamespace(normal=trajectory.wall_normal, group=trajectory.wall_group)
@@ -80,7 +81,13 @@ class SceneBuilder:
                           self.kind[shown], points, cells, normal)
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """(low (3,), high (3,)) over all frames, bodies and walls, in drawn coordinates."""
+        """(low (3,), high (3,)) over all frames, bodies and walls, in drawn coordinates
+        (worked out once: a pass over every frame)."""
+        if self._bounds is None:
+            self._bounds = self._all_frames_bounds()
+        return self._bounds
+
+    def _all_frames_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         low, high = np.full(3, np.inf), np.full(3, -np.inf)
         for k in range(self.trajectory.frame_count):
             scene = self.frame(k)
@@ -98,16 +105,17 @@ def kind_colors(kind: np.ndarray) -> list[str]:
 
 def draw_matplotlib(ax, scene: FrameScene, dim: int, low, high, title: str | None = None):
     """Draw one FrameScene into a matplotlib axes (x horizontal, vertical axis up)."""
-    from matplotlib.collections import PatchCollection
-    from matplotlib.patches import Circle
+    from matplotlib.collections import EllipseCollection
 
     vertical = 1 if dim == 2 else 2
     order = np.argsort(-scene.centre[:, 1]) if dim == 3 else np.arange(scene.radius.size)
     order = np.concatenate([order[scene.kind[order] != 2], order[scene.kind[order] == 2]])
-    circles = [Circle((scene.centre[i, 0], scene.centre[i, vertical]), scene.radius[i])
-               for i in order]
-    ax.add_collection(PatchCollection(circles, facecolor=kind_colors(scene.kind[order]),
-                                      edgecolor="k", linewidth=0.3))
+    # circles in data units as one collection (a Circle patch per body cost 30 ms a panel)
+    diameter = 2.0 * scene.radius[order]
+    ax.add_collection(EllipseCollection(
+        diameter, diameter, np.zeros_like(diameter), units="xy",
+        offsets=scene.centre[order][:, [0, vertical]], offset_transform=ax.transData,
+        facecolors=kind_colors(scene.kind[order]), edgecolors="k", linewidths=0.3))
     for cell, normal in zip(scene.wall_cells, scene.wall_normal):
         if dim == 3 and abs(normal[1]) > 0.5:
             continue                         # front/back walls: seen face on

@@ -69,10 +69,12 @@ def plot_intruder(trajectory: Trajectory, path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_overview(trajectory: Trajectory, path: Path, count: int = 4) -> Path:
-    """The run at a glance: snapshots across the run above the intruder's height."""
+def plot_overview(trajectory: Trajectory, path: Path, count: int = 4,
+                  builder: SceneBuilder | None = None) -> Path:
+    """The run at a glance: snapshots across the run above the intruder's height (builder:
+    the trajectory's SceneBuilder to reuse, with the bounds it found)."""
     plt = _pyplot()
-    builder = SceneBuilder(trajectory)
+    builder = builder or SceneBuilder(trajectory)
     low, high = builder.bounds()
     frames = np.unique(np.linspace(0, trajectory.frame_count - 1, count).round().astype(int))
     fig = plt.figure(figsize=(3.2 * len(frames), 8.5))
@@ -137,9 +139,11 @@ def plot_energy(trajectory: Trajectory, path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_snapshots(trajectory: Trajectory, path: Path, count: int = 4) -> Path:
+def plot_snapshots(trajectory: Trajectory, path: Path, count: int = 4,
+                   builder: SceneBuilder | None = None) -> Path:
+    """Four frames across the run side by side (builder: as plot_overview's)."""
     plt = _pyplot()
-    builder = SceneBuilder(trajectory)
+    builder = builder or SceneBuilder(trajectory)
     low, high = builder.bounds()
     frames = np.unique(np.linspace(0, trajectory.frame_count - 1, count).round().astype(int))
     fig, axes = plt.subplots(1, len(frames), figsize=(3.2 * len(frames), 4.2), squeeze=False)
@@ -182,12 +186,13 @@ def plot_summary(run_dir, out_dir=None, quantile: float = 0.9) -> list[Path]:
     out = Path(out_dir) if out_dir is not None else \
         (run_dir if run_dir.is_dir() else run_dir.parent) / "plots"
     out.mkdir(parents=True, exist_ok=True)
-    written = [plot_overview(trajectory, out / "overview.png"),
+    builder = SceneBuilder(trajectory)       # the overview's and the snapshots' (its bounds)
+    written = [plot_overview(trajectory, out / "overview.png", builder=builder),
                plot_intruder(trajectory, out / "intruder_height.png"),
                plot_segregation(trajectory, out / "segregation.png"),
                plot_packing(trajectory, out / "packing_fraction.png", quantile),
                plot_energy(trajectory, out / "kinetic_energy.png"),
-               plot_snapshots(trajectory, out / "snapshots.png"),
+               plot_snapshots(trajectory, out / "snapshots.png", builder=builder),
                plot_steps(trajectory, out / "steps.png")]
     return [p for p in written if p is not None]
 

@@ -147,3 +147,33 @@ def test_pvd_rewritten_each_frame_and_truncate(tmp_path, rng):
     reader = pv.PVDReader(str(vtk / "frames.pvd"))
     assert reader.time_values == pytest.approx([0.0, 0.05, 0.1, 0.3])
     assert (vtk / "frame_00003.vtu").exists()
+
+
+@pytest.mark.parametrize("open_top", [False, True])
+def test_box_faces_turn_about_their_inward_normal_and_enclose_the_bodies(open_top, rng):
+    """Each face of a 3D box is drawn as a quad in its wall's plane whose right-hand normal
+    ((p1 - p0) x (p3 - p0)) is the wall's inward normal, spanning the box (an open top: up
+    to the highest body)."""
+    from types import SimpleNamespace
+    from granular.io.vtk import WallSurfaces
+    normals = [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]] + \
+        ([] if open_top else [[0, 0, -1]])
+    normal = np.array(normals, float)
+    lower, upper = np.array([0.0, -1.0, 0.5]), np.array([2.0, 1.0, 3.0])
+    points = np.where(normal > 0, lower, 0.0) + np.where(normal < 0, upper, 0.0)
+    surfaces = WallSurfaces(SimpleNamespace(normal=normal, group=["box"] * len(normals)), 3)
+    position = lower + (upper - lower) * rng.random((50, 3)) * 0.8
+    radius = np.full(50, 0.05)
+    corners, cells = surfaces.patches(points, position, radius)
+    assert cells.shape == (len(normals), 4)
+    span_low, span_high = lower.copy(), upper.copy()
+    if open_top:
+        span_high[2] = (position[:, 2] + radius).max()
+    for i, cell in enumerate(cells):
+        quad = corners[cell]
+        turn = np.cross(quad[1] - quad[0], quad[3] - quad[0])
+        assert np.dot(turn, normal[i]) > 0 and np.allclose(np.cross(turn, normal[i]), 0)
+        assert np.allclose((quad - points[i]) @ normal[i], 0)      # in the wall's plane
+        others = normal[i] == 0
+        assert np.allclose(quad.min(axis=0)[others], span_low[others])
+        assert np.allclose(quad.max(axis=0)[others], span_high[others])

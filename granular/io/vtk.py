@@ -138,9 +138,21 @@ class WallSurfaces:
                 self.boxes[name] = indices
         boxed = {i for indices in self.boxes.values() for i in indices}
         self.lone = [i for i in range(self.normal.shape[0]) if i not in boxed]
+        # per box wall: (axis, sign), and in 3D its face's two other axes in the corner order
+        # whose right-hand normal is the inward one (fixed by the axis and sign alone)
+        self._side = {i: _axis_of(self.normal[i]) for i in boxed}
+        self._face_axes = {i: self._face_order(i) for i in boxed} if dim == 3 else {}
         # extent of an open side of a box, relative to the opposite plane: grows to the
         # farthest the bodies have reached, so the drawn box stays put between frames
         self._open_span: dict[tuple[str, int, int], float] = {}
+
+    def _face_order(self, i: int) -> tuple[int, int]:
+        """The box wall i's other two axes (a, b), ordered so that the corners (0, 0), (1, 0),
+        (1, 1), (0, 1) in (a, b) turn about the wall's inward normal."""
+        axis, sign = self._side[i]
+        a, b = [k for k in range(3) if k != axis]
+        # e_a x e_b is +e_axis for the cyclic order (axis, a, b)
+        return (a, b) if ((a - axis) % 3 == 1) == (sign > 0) else (b, a)
 
     @property
     def count(self) -> int:
@@ -150,7 +162,7 @@ class WallSurfaces:
         lower, upper = low_bodies.copy(), high_bodies.copy()
         present = {}
         for i in indices:
-            axis, sign = _axis_of(self.normal[i])
+            axis, sign = self._side[i]
             present[(axis, sign)] = wall_points[i, axis]
         for axis in range(self.dim):
             has_low, has_high = (axis, 1) in present, (axis, -1) in present
@@ -183,28 +195,20 @@ class WallSurfaces:
         for name, indices in self.boxes.items():
             lower, upper = self._box_bounds(name, indices, wall_points, low_bodies, high_bodies)
             for i in indices:
-                axis, _ = _axis_of(self.normal[i])
+                axis, _ = self._side[i]
                 c = wall_points[i, axis]
                 if dim == 2:
                     other = 1 - axis
-                    a, b = np.zeros(2), np.zeros(2)
-                    a[axis] = b[axis] = c
-                    a[other], b[other] = lower[other], upper[other]
-                    corners[i] = pad3(np.array([a, b]))
+                    square = np.zeros((2, 3))
+                    square[:, axis] = c
+                    square[:, other] = lower[other], upper[other]
                 else:
-                    others = [k for k in range(3) if k != axis]
-                    square = []
-                    for s, t in ((0, 0), (1, 0), (1, 1), (0, 1)):
-                        p = np.zeros(3)
-                        p[axis] = c
-                        p[others[0]] = (lower, upper)[s][others[0]]
-                        p[others[1]] = (lower, upper)[t][others[1]]
-                        square.append(p)
-                    square = np.array(square)
-                    if np.dot(np.cross(square[1] - square[0], square[3] - square[0]),
-                              pad3(self.normal[i:i + 1])[0]) < 0:
-                        square = square[::-1]
-                    corners[i] = square
+                    a, b = self._face_axes[i]
+                    square = np.empty((4, 3))
+                    square[:, axis] = c
+                    square[:, a] = lower[a], upper[a], upper[a], lower[a]
+                    square[:, b] = lower[b], lower[b], upper[b], upper[b]
+                corners[i] = square
         centre = 0.5 * (low_bodies + high_bodies)
         half = 0.5 * float(np.max(high_bodies - low_bodies))
         for i in self.lone:
