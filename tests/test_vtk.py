@@ -129,9 +129,13 @@ def test_walls_are_finite_patches_on_their_planes(tmp_path, rng, dim):
             assert box_points[:, axis].max() == pytest.approx(10.0 + floor[axis])
 
 
-def test_pvd_rewritten_each_frame_and_truncate(tmp_path, rng):
+def test_pvd_lists_each_frame_and_truncate(tmp_path, rng):
     model, states, times, vtk = _write_run(tmp_path, 2, rng, frames=5)
     assert not [p for p in os.listdir(vtk) if p.endswith(".tmp")]
+    # the entries appended frame by frame make the file a full rewrite would
+    appended = (vtk / "frames.pvd").read_bytes()
+    VTKWriter(vtk, model)._write_pvd()
+    assert (vtk / "frames.pvd").read_bytes() == appended
     root = ElementTree.parse(vtk / "frames.pvd").getroot()
     parts = [(float(d.get("timestep")), d.get("part"), d.get("file")) for d in root.iter("DataSet")]
     assert parts[:2] == [(0.0, "0", "frame_00000.vtu"), (0.0, "1", "walls_00000.vtu")]
@@ -177,3 +181,20 @@ def test_box_faces_turn_about_their_inward_normal_and_enclose_the_bodies(open_to
         others = normal[i] == 0
         assert np.allclose(quad.min(axis=0)[others], span_low[others])
         assert np.allclose(quad.max(axis=0)[others], span_high[others])
+
+
+def test_a_pvd_torn_by_a_kill_keeps_its_whole_entries_and_is_repaired(tmp_path, rng):
+    """A kill inside the write that appends a frame's entry can leave the .pvd cut anywhere
+    in the entry or the closing tags: the next writer (a resume) keeps every whole entry,
+    and its first frame writes a collection ParaView reads again."""
+    model, states, times, vtk = _write_run(tmp_path, 3, rng, frames=4)
+    whole = (vtk / "frames.pvd").read_bytes()
+    last_frame = whole.rindex(b'<DataSet timestep="0.15" group="" part="0"')
+    for cut, kept in ((last_frame + 17, 3), (len(whole) - 9, 4)):
+        (vtk / "frames.pvd").write_bytes(whole[:cut])
+        writer = VTKWriter(vtk, model)
+        assert writer.times == pytest.approx(times[:kept])
+        writer.truncate(kept)
+        writer.write_frame(0.5, states[0], model.walls.points_at(0.5))
+        reader = pv.PVDReader(str(vtk / "frames.pvd"))
+        assert reader.time_values == pytest.approx(times[:kept] + [0.5])

@@ -21,9 +21,11 @@ far. Any other plane is a square patch centred under the bodies and as wide as t
 
 The .vtu files are written by meshio (binary, uncompressed: zlib took 13x longer at 10^5
 bodies for 25 % less disk); this module writes only the small .pvd collection itself. Each
-file is written to a temporary name, flushed to disk and renamed into place, and the .pvd is
-rewritten the same way after every frame, so a killed run leaves a readable collection of
-every frame it finished.
+.vtu is written to a temporary name, flushed to disk and renamed into place before the .pvd
+lists it; the .pvd gets each frame's entry in place (one write of the entry and the closing
+tags, flushed to disk), so a killed run leaves a collection of every frame it finished. (A
+kill inside that one write can tear the closing tags; the next writer on the directory, a
+resume, keeps the whole entries and writes the collection anew.)
 """
 from __future__ import annotations
 
@@ -36,6 +38,12 @@ import meshio
 import numpy as np
 
 _FRAME_FILE = re.compile(r"^(frame|walls)_(\d+)\.vtu$")
+_PVD_HEAD = ['<?xml version="1.0"?>\n',
+             '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n',
+             '<Collection>\n']
+_PVD_TAIL = b"</Collection>\n</VTKFile>\n"
+# a whole entry line of the collection (what _read_pvd keeps of a torn file)
+_DATASET = re.compile(r'<DataSet timestep="([^"]+)" group="" part="(\d)" file="([^"]+)"/>\n')
 
 
 def _temporary(path: Path) -> Path:
@@ -274,6 +282,9 @@ class VTKWriter:
         self.body_id = np.arange(self.radius.shape[0], dtype=np.int64)
         self.surfaces = WallSurfaces(model.walls, self.dim) if model.walls.count else None
         self._entries: list[tuple[float, str, str | None]] = self._read_pvd()
+        # where the .pvd's closing tags start, once this writer wrote the whole file: a
+        # frame's entry then goes in there with the tags after it (_append_pvd)
+        self._tail_at: int | None = None
         self.closed = False
 
     @property
@@ -291,28 +302,51 @@ class VTKWriter:
     def _read_pvd(self) -> list[tuple[float, str, str | None]]:
         if not self.pvd_path.exists():
             return []
+        text = self.pvd_path.read_text()
+        try:
+            found = [(e.get("timestep"), e.get("part", "0"), e.get("file"))
+                     for e in ElementTree.fromstring(text).iter("DataSet")]
+        except ElementTree.ParseError:      # a run killed inside _append_pvd's one write
+            found = _DATASET.findall(text)
         frames: dict[str, float] = {}
         walls: dict[float, str] = {}
-        for element in ElementTree.parse(self.pvd_path).getroot().iter("DataSet"):
-            time, file = float(element.get("timestep")), element.get("file")
-            if element.get("part", "0") == "0":
-                frames[file] = time
+        for time, part, file in found:
+            if part == "0":
+                frames[file] = float(time)
             else:
                 walls[file.replace("walls_", "frame_")] = file
         return [(time, file, walls.get(file)) for file, time in frames.items()]
 
+    @staticmethod
+    def _entry(time: float, frame_file: str, walls_file: str | None) -> str:
+        line = f'<DataSet timestep="{time!r}" group="" part="0" file="{frame_file}"/>\n'
+        if walls_file is not None:
+            line += f'<DataSet timestep="{time!r}" group="" part="1" file="{walls_file}"/>\n'
+        return line
+
     def _write_pvd(self) -> None:
-        lines = ['<?xml version="1.0"?>\n',
-                 '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n',
-                 '<Collection>\n']
-        for time, frame_file, walls_file in self._entries:
-            lines.append(f'<DataSet timestep="{time!r}" group="" part="0" '
-                         f'file="{frame_file}"/>\n')
-            if walls_file is not None:
-                lines.append(f'<DataSet timestep="{time!r}" group="" part="1" '
-                             f'file="{walls_file}"/>\n')
-        lines.append('</Collection>\n</VTKFile>\n')
-        _write_atomically(self.pvd_path, "".join(lines).encode())
+        """The whole collection, written to a temporary file and renamed into place."""
+        head = "".join(_PVD_HEAD + [self._entry(*entry) for entry in self._entries]).encode()
+        _write_atomically(self.pvd_path, head + _PVD_TAIL)
+        self._tail_at = len(head)
+
+    def _append_pvd(self) -> None:
+        """The last frame's entry added in place: one write of the entry and the closing tags
+        over the old closing tags, then fsync. (Rewriting the whole file each frame cost
+        1.7 ms a frame at 400 frames and 12.9 ms at 4000: quadratic in a run's length.) A
+        kill inside that write can leave the tags torn; the next writer on the directory (a
+        resume) reads the entries that are whole and writes the file anew."""
+        if self._tail_at is None:
+            self._write_pvd()
+            return
+        entry = self._entry(*self._entries[-1]).encode()
+        handle = os.open(self.pvd_path, os.O_WRONLY)
+        try:
+            os.pwrite(handle, entry + _PVD_TAIL, self._tail_at)
+            os.fsync(handle)
+        finally:
+            os.close(handle)
+        self._tail_at += len(entry)
 
     def write_frame(self, time: float, state, wall_points: np.ndarray) -> None:
         if self.closed:
@@ -328,7 +362,7 @@ class VTKWriter:
         walls_file = self._write_walls(index, wall_points, np.asarray(state.position, float),
                                        self.radius)
         self._entries.append((float(time), frame_file, walls_file))
-        self._write_pvd()
+        self._append_pvd()
 
     def _write_walls(self, index: int, wall_points, position, radius) -> str | None:
         """walls_NNNNN.vtu, the walls drawn around the bodies at `position`; its name."""

@@ -56,7 +56,7 @@ class PartitionedVTKWriter(VTKWriter):
             walls_file = self._write_walls(index, wall_points, np.array([low, high]),
                                            np.zeros(2))
             self._entries.append((float(time), frame_file, walls_file))
-            self._write_pvd()
+            self._append_pvd()
 
         together(self.comm, join, root_only=True)
 
