@@ -309,7 +309,7 @@ class VTKWriter:
         except ElementTree.ParseError:      # a run killed inside _append_pvd's one write
             found = _DATASET.findall(text)
         frames: dict[str, float] = {}
-        walls: dict[float, str] = {}
+        walls: dict[str, str] = {}
         for time, part, file in found:
             if part == "0":
                 frames[file] = float(time)
@@ -326,9 +326,9 @@ class VTKWriter:
 
     def _write_pvd(self) -> None:
         """The whole collection, written to a temporary file and renamed into place."""
-        head = "".join(_PVD_HEAD + [self._entry(*entry) for entry in self._entries]).encode()
-        _write_atomically(self.pvd_path, head + _PVD_TAIL)
-        self._tail_at = len(head)
+        listed = "".join(_PVD_HEAD + [self._entry(*entry) for entry in self._entries]).encode()
+        _write_atomically(self.pvd_path, listed + _PVD_TAIL)
+        self._tail_at = len(listed)
 
     def _append_pvd(self) -> None:
         """The last frame's entry added in place: one write of the entry and the closing tags
