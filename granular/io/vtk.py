@@ -205,18 +205,18 @@ class WallSurfaces:
             for i in indices:
                 axis, _ = self._side[i]
                 c = wall_points[i, axis]
-                if dim == 2:
+                if dim == 2:        # a segment
                     other = 1 - axis
-                    square = np.zeros((2, 3))
-                    square[:, axis] = c
-                    square[:, other] = lower[other], upper[other]
-                else:
+                    face = np.zeros((2, 3))
+                    face[:, axis] = c
+                    face[:, other] = lower[other], upper[other]
+                else:               # a quad
                     a, b = self._face_axes[i]
-                    square = np.empty((4, 3))
-                    square[:, axis] = c
-                    square[:, a] = lower[a], upper[a], upper[a], lower[a]
-                    square[:, b] = lower[b], lower[b], upper[b], upper[b]
-                corners[i] = square
+                    face = np.empty((4, 3))
+                    face[:, axis] = c
+                    face[:, a] = lower[a], upper[a], upper[a], lower[a]
+                    face[:, b] = lower[b], lower[b], upper[b], upper[b]
+                corners[i] = face
         centre = 0.5 * (low_bodies + high_bodies)
         half = 0.5 * float(np.max(high_bodies - low_bodies))
         for i in self.lone:
