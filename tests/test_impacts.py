@@ -424,3 +424,54 @@ def test_a_recheck_that_runs_out_of_solves_says_so_in_the_status(monkeypatch):
     assert stats.status.endswith("contact recheck stopped after 1 solves")
     gaps = np.linalg.norm(np.diff(state.position, axis=0), axis=1) - 2 * r
     assert gaps[2] < -1e-4
+
+
+def recheck_answers(sim, after, contacts):
+    """(whether the searched pairs cover the solved velocity `after`, the recheck's answer
+    on them, its answer on a new search with that velocity's margins)."""
+    from granular.contact import left_out_overlap
+    from granular.integrate import _kernels
+    from granular.neighbor import CellList
+    model, state = sim.model, sim.state
+    margin = np.empty(model.body_count)
+    _kernels.travel(state.velocity, after, sim.step_size, sim._gravity_magnitude, margin)
+    searched = CellList(model.radius, model.dim).update(state.position, sim.epsilon, margin)
+    wall_point, wall_velocity = sim._wall_motion(state.time)
+    own, new = (left_out_overlap(model, state.position, after, *pairs, wall_point,
+                                 wall_velocity, contacts.key, sim.step_size,
+                                 -1e-3 * sim.epsilon)
+                for pairs in (sim._pairs, searched))
+    return sim._pairs_cover(after), own, new
+
+
+def test_a_recheck_keeps_the_searched_pairs_only_where_they_hold_every_overlap():
+    """Simulation._pairs_cover lets the recheck ask the step's own candidate pairs instead of
+    searching again. On a pile with random velocities, reversed by the solve k times as fast
+    (a bounce: pairs the start left out as separating close), wherever it says they cover,
+    they answer as a new search with the solved velocity's margins does, yes and no both
+    occurring. A sphere shot at one beyond the search's reach is where they do not."""
+    from granular.scene import settled_pile
+    model, state = settled_pile(3, 120, seed=2).build()
+    sim = Simulation(model, state, 1e-2, solver=DualSolver(), cone="exact")
+    rng = np.random.default_rng(5)
+    covered_answers = set()
+    for trial in range(300):
+        state.velocity[:] = rng.normal(0.0, 0.15, state.velocity.shape)
+        _, contacts = sim._find_contacts(sim.contact_finder)
+        k = 0.5 + 0.15 * (trial % 30)
+        after = -k * state.velocity + rng.normal(0.0, 0.005, state.velocity.shape)
+        covered, own, new = recheck_answers(sim, after, contacts)
+        if covered:
+            assert own == new, trial
+            covered_answers.add(own)
+    assert covered_answers == {False, True}
+    # 10 mm apart (eps = 2.5 mm), at rest: not a candidate pair; shot at 1.5 m/s: 5 mm in
+    scene = Scene(dim=3, gravity=np.zeros(3))
+    scene.add_material("default", friction=0.5)
+    scene.add_bodies(np.array([[0.0, 0, 0], [0.03, 0, 0], [1.0, 0, 0]]), 0.01)
+    model, state = scene.build()
+    sim = Simulation(model, state, 1e-2, solver=DualSolver(), cone="exact")
+    _, contacts = sim._find_contacts(sim.contact_finder)
+    assert contacts.count == 0 and sim._pairs[1].size == 0
+    after = np.array([[1.5, 0, 0], [0.0, 0, 0], [0.0, 0, 0]])
+    assert recheck_answers(sim, after, contacts) == (False, False, True)

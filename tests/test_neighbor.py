@@ -133,3 +133,52 @@ def test_a_recheck_set_keeps_the_pairs_and_planes_of_the_last_and_the_drums_of_t
     assert merged.wall.tolist() == [-1, 0, -1, -1, 2]
     assert merged.wall_material is found.wall_material
     assert merge_kept(found, found, planes=2) is found
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_recheck_asks_the_candidates_what_the_built_contacts_would_answer(dim):
+    """left_out_overlap (the recheck's first question, integrate/stepper.py) says whether a
+    contact the step's set leaves out would end the step overlapping by more than a limit at
+    the solved velocity, without building the contacts: on random velocities of a pile in
+    its box it answers as the contacts built by both velocities and merged with the set do
+    (the recheck's full answer), both ways, pairs and planes alike."""
+    from granular.contact import ContactFinder, left_out_overlap, merge_kept, match_previous
+    from granular.scene import settled_pile
+    model, state = settled_pile(dim, 60 if dim == 2 else 120, seed=1).build()
+    rng = np.random.default_rng(dim)
+    position = state.position
+    eps, h = 0.002, 0.01
+    normal = model.walls.normal
+    # the gap of each plane's nearest body: the planes are moved to within a few eps of it
+    nearest = np.min(np.einsum("bwd,wd->bw", position[:, None, :] - model.walls.point, normal)
+                     - model.radius[:, None], axis=0)
+    wall_margin = np.zeros(model.walls.count)
+    finder, finder_after = ContactFinder(dim), ContactFinder(dim)
+    answers = {"pairs": set(), "planes": set()}
+    for trial in range(200):
+        before = rng.normal(0.0, 0.02, position.shape)
+        after = rng.normal(0.0, 0.02 + 0.002 * trial, position.shape)
+        wall_velocity = rng.normal(0.0, 0.05, (model.walls.count, dim))
+        wall_point = model.walls.point + (nearest - rng.uniform(0.0, 3 * eps))[:, None] * normal
+        reach = h * (np.abs(before).max() + np.abs(after).max() + np.abs(wall_velocity).max())
+        pair_start, pair_j = CellList(model.radius, dim).update(position, eps + 2 * reach)
+        contacts = finder.find(model, position, eps, pair_start, pair_j, wall_point,
+                               wall_margin, before, wall_velocity, h)
+        found = finder_after.find(model, position, eps, pair_start, pair_j, wall_point,
+                                  wall_margin, before, wall_velocity, h, 0.0, after)
+        union = merge_kept(contacts, found, model.walls.count)
+        index, _ = match_previous(contacts.key, union.key)
+        new = np.flatnonzero(index < 0)
+        b, w = union.body_b[new], union.wall[new]
+        other = np.where((b >= 0)[:, None], after[np.maximum(b, 0)],
+                         wall_velocity[np.maximum(w, 0)])
+        closing = -np.einsum("ij,ij->i", after[union.body_a[new]] - other, union.normal[new])
+        limit = -0.1 * eps
+        end = union.gap[new] - h * closing
+        built = bool(np.any(end < limit))
+        asked = left_out_overlap(model, position, after, pair_start, pair_j, wall_point,
+                                 wall_velocity, contacts.key, h, limit)
+        assert asked == built, trial
+        answers["pairs"].add(bool(np.any(end[b >= 0] < limit)))
+        answers["planes"].add(bool(np.any(end[b < 0] < limit)))
+    assert answers == {"pairs": {False, True}, "planes": {False, True}}

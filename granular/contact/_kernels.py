@@ -121,3 +121,59 @@ def match_keys(previous_keys, keys, previous_index):
             previous_index[c] = -1
             same = False
     return same
+
+
+@njit(cache=True)
+def left_out_overlap(position, velocity, radius, pair_start, pair_j, wall_point, wall_normal,
+                     wall_velocity, keys, h, limit):
+    """Whether a candidate pair or body-plane contact whose key is not in `keys` (sorted)
+    ends the step with Phi - h c < limit, c its closing speed by `velocity` (the step's
+    solved one): the recheck's question (integrate/stepper.py) without building the
+    contacts. Gap, normal and closing speed as build_contacts makes them; the candidates
+    come in key order, so one walk through `keys` finds the left-out ones."""
+    n, dim = position.shape
+    three = dim == 3
+    n_walls = wall_point.shape[0]
+    stride = n + n_walls
+    n_keys = keys.shape[0]
+    p = 0
+    for a in range(n):
+        xa, ya = position[a, 0], position[a, 1]
+        za = position[a, 2] if three else 0.0
+        for s in range(pair_start[a], pair_start[a + 1]):
+            b = pair_j[s]
+            k = a * stride + b
+            while p < n_keys and keys[p] < k:
+                p += 1
+            if p < n_keys and keys[p] == k:
+                continue
+            ex = xa - position[b, 0]
+            ey = ya - position[b, 1]
+            ez = za - position[b, 2] if three else 0.0
+            dist = np.sqrt(ex * ex + ey * ey + ez * ez)
+            if dist > 0.0:
+                ex /= dist
+                ey /= dist
+                ez /= dist
+            else:
+                ex, ey, ez = (0.0, 0.0, 1.0) if three else (0.0, 1.0, 0.0)
+            closing = -((velocity[a, 0] - velocity[b, 0]) * ex
+                        + (velocity[a, 1] - velocity[b, 1]) * ey)
+            if three:
+                closing -= (velocity[a, 2] - velocity[b, 2]) * ez
+            if dist - radius[a] - radius[b] - h * closing < limit:
+                return True
+        for w in range(n_walls):
+            k = a * stride + n + w
+            while p < n_keys and keys[p] < k:
+                p += 1
+            if p < n_keys and keys[p] == k:
+                continue
+            phi = -radius[a]
+            closing = 0.0
+            for d in range(dim):
+                phi += (position[a, d] - wall_point[w, d]) * wall_normal[w, d]
+                closing -= (velocity[a, d] - wall_velocity[w, d]) * wall_normal[w, d]
+            if phi - h * closing < limit:
+                return True
+    return False

@@ -84,6 +84,16 @@ class ContactFinder:
                           self._mu[:count])
 
 
+def left_out_overlap(model, position, velocity, pair_start, pair_j, wall_point,
+                     wall_velocity, keys, h: float, limit: float) -> bool:
+    """Whether a candidate pair (pair_start, pair_j) or plane contact whose key is not in
+    `keys` (a sorted set's) ends a step of h with Phi - h c < limit, c its closing speed at
+    `velocity`; as build_contacts would make its gap and normal, without building it."""
+    return bool(_kernels.left_out_overlap(position, velocity, model.radius, pair_start, pair_j,
+                                          wall_point, model.walls.normal, wall_velocity, keys,
+                                          h, limit))
+
+
 def match_previous(previous_keys: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, bool]:
     """Index of each current contact in the previous step's set (-1 if new), and whether
     the two sets are identical (then the QP sparsity pattern is unchanged)."""

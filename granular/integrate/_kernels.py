@@ -72,6 +72,25 @@ def travel(velocity, velocity_after, h, gravity, margin):
 
 
 @njit(cache=True)
+def within_margins(velocity, h, margin, allowance):
+    """Whether h |v_i - mean v| <= margin[i] + allowance for every body i."""
+    n, dim = velocity.shape
+    mean = np.zeros(dim)
+    for i in range(n):
+        for d in range(dim):
+            mean[d] += velocity[i, d]
+    for d in range(dim):
+        mean[d] /= max(n, 1)
+    for i in range(n):
+        about = 0.0
+        for d in range(dim):
+            about += (velocity[i, d] - mean[d]) ** 2
+        if h * np.sqrt(about) > margin[i] + allowance:
+            return False
+    return True
+
+
+@njit(cache=True)
 def largest_spread(after, before):
     """max_i |c_i - mean c| of the change c = after - before (rows of bodies)."""
     n, dim = after.shape

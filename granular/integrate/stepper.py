@@ -7,7 +7,7 @@ from dataclasses import dataclass, asdict, replace
 
 import numpy as np
 
-from ..contact import ContactFinder, match_previous, merge_kept
+from ..contact import ContactFinder, left_out_overlap, match_previous, merge_kept
 from ..effects import HOOKS, StepContext, effects_for
 from ..effects.coulomb import CoulombFixedPoint
 from ..model import SPEED_LIMIT
@@ -143,6 +143,7 @@ class Simulation:
         self._wall_motion_at = (None,)
         self._gravity_magnitude = float(np.linalg.norm(model.gravity))
         self._margin = np.empty(model.body_count)        # _travel's, reused every search
+        self._searched_margin = np.zeros(model.body_count)  # the last search's (_search)
         self._previous_keys = np.zeros(0, np.int64)
         self._previous_row_start = np.zeros(1, np.int64)
         self._previous_impulse = np.zeros(0)
@@ -327,8 +328,14 @@ class Simulation:
         # contiguous, as the search's own velocities are: one compiled build_contacts, not two
         after = np.ascontiguousarray(
             v_new.reshape(model.body_count, model.dof_per_body)[:, :model.dim])
-        ctx, found = self._find_contacts(finder, after,
-                                         self._pairs_may_close(after, self.state.velocity))
+        search = self._pairs_may_close(after, self.state.velocity)
+        if not self._hooks["extra_contacts"]:      # a drum's contacts come from a find only
+            if search and not self._pairs_cover(after):
+                self._search(after)
+                search = False
+            if not self._left_out_overlap(contacts, after):
+                return None
+        ctx, found = self._find_contacts(finder, after, search)
         union = merge_kept(contacts, found, model.walls.count)
         index, _ = match_previous(contacts.key, union.key)
         new = np.flatnonzero(index < 0)
@@ -343,6 +350,37 @@ class Simulation:
         if np.all(union.gap[new] - self.step_size * closing >= -RECHECK_OVERLAP * self.epsilon):
             return None
         return ctx, union
+
+    def _search(self, velocity_after=None) -> None:
+        """The neighbor search's candidate pairs for the margins _travel(velocity_after)
+        gives (kept for _pairs_cover)."""
+        margin, _ = self._travel(velocity_after)
+        self._pairs = self.cell_list.update(self.state.position, self.epsilon, margin)
+        if margin is not None:
+            self._searched_margin[:] = margin
+
+    def _pairs_cover(self, after) -> bool:
+        """Whether the last search's pairs hold every pair that could end the step
+        overlapping at the solved velocity `after`, so that _left_out_overlap may ask them
+        without a new search. A pair they lack is farther apart than eps + m_a + m_b (m the
+        margins they were searched with) and closes by at most h |v_a - w| + h |v_b - w| for
+        any w: if h |v_i - mean v| <= m_i + eps / 2 for every body, it ends the step apart. A
+        push that moves the bed as one, or stops it, keeps its searched pairs."""
+        return bool(_kernels.within_margins(after, self.step_size, self._searched_margin,
+                                            0.5 * self.epsilon * (1.0 - 1e-9)))
+
+    def _left_out_overlap(self, contacts, after) -> bool:
+        """Whether a candidate pair or plane contact the set leaves out would end the step
+        overlapping by more than RECHECK_OVERLAP eps at the solved velocity `after`: the
+        question _missed_contacts asks of the contacts it would build, answered on the
+        candidates (contact/_kernels.left_out_overlap). Its bound is loosened by rounding's
+        size, so it never says no where the built contacts say yes: where it says yes they
+        are built and decide."""
+        wall_point, wall_velocity = self._wall_motion(self.state.time)
+        pair_start, pair_j = self._pairs
+        limit = -RECHECK_OVERLAP * self.epsilon * (1.0 - 1e-9)
+        return left_out_overlap(self.model, self.state.position, after, pair_start, pair_j,
+                                wall_point, wall_velocity, contacts.key, self.step_size, limit)
 
     def _pairs_may_close(self, after, before) -> bool:
         """Whether a pair the neighbor search did not propose could end the step overlapping.
@@ -373,7 +411,7 @@ class Simulation:
         wall_point, wall_velocity = self._wall_motion(state.time)
         margin, reach = self._travel(velocity_after)
         if search:
-            self._pairs = self.cell_list.update(state.position, self.epsilon, margin)
+            self._search(velocity_after)
         pair_start, pair_j = self._pairs
         wall_margin = h * np.sqrt(np.sum(wall_velocity**2, axis=1))
         adaptive = margin is not None
