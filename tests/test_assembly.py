@@ -128,6 +128,25 @@ def test_a_scene_compiles_only_its_own_row_family():
     assert out.stdout.split() == ["1", "0", "0"]
 
 
+def test_the_sphere_forms_bounds_are_the_matrix_writers(rng):
+    """The 3D exact cone's bounds come with the sphere form (_kernels.sphere_form, one pass
+    over the contacts' tangent bases): those the CSC writer makes, bit for bit, with the
+    walls moving every way and the recovery of penetrating contacts capped or not."""
+    from granular.qp import QPAssembler
+    model, state = touching_scene(3, rng)
+    _, contacts, _, momentum, wall_velocity = assembled(model, state)
+    moving = rng.normal(0.0, 0.3, wall_velocity.shape)
+    assert np.any(contacts.wall >= 0) and np.any(contacts.body_b >= 0)
+    for cap in (None, 1.0):
+        assembler = QPAssembler(model, 3, "exact", max_recovery_speed=cap)
+        qp = assembler.assemble(contacts, 1e-3, momentum, moving, False)
+        assert qp.spheres is not None
+        bounds = qp.lower.copy()
+        qp.values                # the CSC writer runs, its bounds into the spare buffer
+        np.testing.assert_array_equal(assembler._spare_lower[: qp.n_rows], bounds)
+        assert cap is None or np.any(bounds[qp.row_start[:-1]] == cap)
+
+
 def test_exact_cone_in_3d_writes_the_matrix_only_when_it_is_read(rng):
     """AssembledQP: the 3D exact cone's QP carries the sphere form, and its CSC is written on
     first read: a stepper on the dual solver writes none, and a late read gives the matrix a

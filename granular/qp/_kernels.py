@@ -326,7 +326,8 @@ def write_rows(family, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, f
 
 
 @njit(cache=True)
-def sphere_form(body_a, body_b, normal, radius, inv_sqrt_mass, row_start, pair, form):
+def sphere_form(body_a, body_b, wall, gap, normal, radius, inv_sqrt_mass, h, wall_velocity,
+                max_recovery, row_start, pair, form, lower):
     """The exact cone's 3D blocks (eq. 18, `exact_row`) in the sphere form the dual solver's
     block passes read (qp/_dual_block_kernels.py, sphere_layout's layout), straight from the
     contacts: 15 numbers a contact instead of a gather of its 36 entries out of the CSC.
@@ -334,10 +335,15 @@ def sphere_form(body_a, body_b, normal, radius, inv_sqrt_mass, row_start, pair, 
     the inverse square roots of a body's mass and inertia: x = M^(1/2) v), so with F the rows
     [n; t1; t2] times s_a: form[15 c:] = F row by row, n, beta = -s_b / s_a,
     alpha_a = -R_a S_a / s_a, alpha_b = -R_b S_b / s_a; pair[c] = the first dof of body a and
-    of body b (of a again, with beta = alpha_b = 0, for a wall). Returns False (form unusable)
-    where a contact has other than three rows or body a does not move (s_a = 0)."""
+    of body b (of a again, with beta = alpha_b = 0, for a wall). The rows' bounds too, as
+    _write_rows makes them (the same sums in the same order), in the same pass over the
+    contacts' tangent bases: a shaken bed's assembly (the pattern kept) took 0.09-0.16
+    instead of 0.21-0.40 ms at 1000 spheres, 15.4 instead of 25.2 ms at 10^5.
+    Returns False (form unusable, bounds unfinished) where a contact has other than three
+    rows or body a does not move (s_a = 0)."""
     for c in range(body_a.shape[0]):
-        if row_start[c + 1] - row_start[c] != 3:
+        r0 = row_start[c]
+        if row_start[c + 1] - r0 != 3:
             return False
         a = body_a[c]
         b = body_b[c]
@@ -353,6 +359,9 @@ def sphere_form(body_a, body_b, normal, radius, inv_sqrt_mass, row_start, pair, 
             form[at + 9 + i] = n[i]
         form[at + 13] = -radius[a] * inv_sqrt_mass[6 * a + 3] / s_a
         pair[c, 0] = 6 * a
+        bound_n = min(-gap[c] / h, max_recovery)
+        bound_t1 = 0.0
+        bound_t2 = 0.0
         if b >= 0:
             form[at + 12] = -inv_sqrt_mass[6 * b] / s_a
             form[at + 14] = -radius[b] * inv_sqrt_mass[6 * b + 3] / s_a
@@ -361,6 +370,14 @@ def sphere_form(body_a, body_b, normal, radius, inv_sqrt_mass, row_start, pair, 
             form[at + 12] = 0.0
             form[at + 14] = 0.0
             pair[c, 1] = 6 * a
+            w = wall[c]
+            for d in range(3):
+                bound_n += n[d] * wall_velocity[w, d]
+                bound_t1 += t1[d] * wall_velocity[w, d]
+                bound_t2 += t2[d] * wall_velocity[w, d]
+        lower[r0] = bound_n
+        lower[r0 + 1] = bound_t1
+        lower[r0 + 2] = bound_t2
     return True
 
 

@@ -241,8 +241,9 @@ class QPAssembler:
             write(True, self._spare_lower)     # the bounds an effect may have changed stay
             return self.row_index[:nnz], self.values[:nnz]
 
-        spheres = self._spheres(contacts)
-        write(spheres is None, self.lower)    # A waits for a reader the sphere form cannot serve
+        spheres = self._spheres(contacts, h, wall_velocity)   # with the bounds
+        if spheres is None:
+            write(True, self.lower)
         np.multiply(free_momentum, -self.inv_sqrt_mass, out=self.q)
         matrix = (None, None) if spheres is not None else \
             (self.row_index[:nnz], self.values[:nnz])
@@ -250,15 +251,19 @@ class QPAssembler:
                            self.lower[:n_rows], row_start, same_pattern, self.cone,
                            contacts.mu, spheres, write_matrix=write_matrix)
 
-    def _spheres(self, contacts):
-        """ContactQP.spheres for this step's rows (3D exact cone), or None."""
+    def _spheres(self, contacts, h, wall_velocity):
+        """ContactQP.spheres for this step's rows (3D exact cone), their bounds written in
+        self.lower with them (A waits for a reader the sphere form cannot serve), or None."""
         if self.dim != 3 or self.rows.family != _kernels.EXACT or contacts.count == 0:
             return None
         pair = self.sphere_pair[: contacts.count]
         form = self.sphere_form[: 15 * contacts.count]
-        if not _kernels.sphere_form(contacts.body_a, contacts.body_b, contacts.normal,
-                                    self.radius, self.inv_sqrt_mass,
-                                    self.row_start[: contacts.count + 1], pair, form):
+        if not _kernels.sphere_form(contacts.body_a, contacts.body_b, contacts.wall,
+                                    contacts.gap, contacts.normal, self.radius,
+                                    self.inv_sqrt_mass, h, wall_velocity,
+                                    self.max_recovery_speed,
+                                    self.row_start[: contacts.count + 1], pair, form,
+                                    self.lower):
             return None
         return pair, form
 
