@@ -68,6 +68,20 @@ def row_norms_squared(col_ptr, row_index, values, n_rows, out):
 
 
 @njit(cache=True)
+def largest_magnitude(v):
+    """|v|_inf (0 for an empty v; NaN where v holds one, as np.abs(v).max()) in one pass:
+    np.abs(v).max() writes a temporary the size of v first (8 ms a solve at 10^5 spheres
+    for q and the bounds)."""
+    largest = 0.0
+    unordered = False
+    for i in range(v.shape[0]):
+        a = abs(v[i])
+        largest = max(largest, a)
+        unordered |= a != a
+    return np.nan if unordered else largest
+
+
+@njit(cache=True)
 def warm_start_scale(q, x, lower, gamma):
     """s >= 0 minimising 1/2 |s A^T gamma - q|^2 - s l.gamma, with x = A^T gamma - q; then
     gamma *= s and x = s A^T gamma - q in place (qp/dual_solver.scale_warm_start). Serial

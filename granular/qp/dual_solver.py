@@ -167,7 +167,7 @@ def residual_scale_omega(qp, out) -> float:
 
 def _largest(v: np.ndarray) -> float:
     """|v|_inf (0 for an empty v)."""
-    return float(np.max(np.abs(v), initial=0.0))
+    return float(kernels.largest_magnitude(np.ascontiguousarray(v, dtype=float)))
 
 
 def contact_residuals(qp, x: np.ndarray, impulse: np.ndarray) -> dict:
