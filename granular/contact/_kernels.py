@@ -8,6 +8,24 @@ import numpy as np
 from numba import njit
 
 
+@njit(cache=True, inline="always")
+def _separation(position, xa, ya, za, b, three):
+    """(e, |x_a - x_b|): the unit vector from body b to body a at (xa, ya, za), vertical
+    where the centres coincide (any direction separates them: the vertical one makes the
+    pair part upwards rather than producing NaN)."""
+    ex = xa - position[b, 0]
+    ey = ya - position[b, 1]
+    ez = za - position[b, 2] if three else 0.0
+    dist = np.sqrt(ex * ex + ey * ey + ez * ez)
+    if dist > 0.0:
+        ex /= dist
+        ey /= dist
+        ez /= dist
+    else:
+        ex, ey, ez = (0.0, 0.0, 1.0) if three else (0.0, 1.0, 0.0)
+    return ex, ey, ez, dist
+
+
 @njit(cache=True)
 def build_contacts(position, velocity, velocity_after, radius, material, friction, eps,
                    pair_start, pair_j, wall_point, wall_normal, wall_material, wall_velocity,
@@ -41,18 +59,7 @@ def build_contacts(position, velocity, velocity_after, radius, material, frictio
         za = position[a, 2] if three else 0.0
         for s in range(pair_start[a], pair_start[a + 1]):
             b = pair_j[s]
-            ex = xa - position[b, 0]
-            ey = ya - position[b, 1]
-            ez = za - position[b, 2] if three else 0.0
-            dist = np.sqrt(ex * ex + ey * ey + ez * ez)
-            if dist > 0.0:
-                ex /= dist
-                ey /= dist
-                ez /= dist
-            else:
-                # coincident centres: any direction is a valid separating normal; take the
-                # vertical one so the pair separates upwards rather than producing NaN
-                ex, ey, ez = (0.0, 0.0, 1.0) if three else (0.0, 1.0, 0.0)
+            ex, ey, ez, dist = _separation(position, xa, ya, za, b, three)
             phi = dist - radius[a] - radius[b]
             closing = -((velocity[a, 0] - velocity[b, 0]) * ex
                         + (velocity[a, 1] - velocity[b, 1]) * ey)
@@ -147,16 +154,7 @@ def left_out_overlap(position, velocity, radius, pair_start, pair_j, wall_point,
                 p += 1
             if p < n_keys and keys[p] == k:
                 continue
-            ex = xa - position[b, 0]
-            ey = ya - position[b, 1]
-            ez = za - position[b, 2] if three else 0.0
-            dist = np.sqrt(ex * ex + ey * ey + ez * ez)
-            if dist > 0.0:
-                ex /= dist
-                ey /= dist
-                ez /= dist
-            else:
-                ex, ey, ez = (0.0, 0.0, 1.0) if three else (0.0, 1.0, 0.0)
+            ex, ey, ez, dist = _separation(position, xa, ya, za, b, three)
             closing = -((velocity[a, 0] - velocity[b, 0]) * ex
                         + (velocity[a, 1] - velocity[b, 1]) * ey)
             if three:

@@ -34,17 +34,25 @@ def advance(position, orientation, velocity, angular_velocity, h):
         orientation[i, 3] = nz / norm
 
 
+@njit(cache=True, inline="always")
+def _mean_row(rows):
+    """The mean of the rows (zeros for none)."""
+    n, dim = rows.shape
+    mean = np.zeros(dim)
+    for i in range(n):
+        for d in range(dim):
+            mean[d] += rows[i, d]
+    for d in range(dim):
+        mean[d] /= max(n, 1)
+    return mean
+
+
 @njit(cache=True)
 def _spread_into(velocity, h, gravity_travel, margin, keep_larger):
     """margin[i] = h |v_i - mean v| + gravity_travel (or the larger of that and margin[i]);
     returns max_i |v_i|."""
     n, dim = velocity.shape
-    mean = np.zeros(dim)
-    for i in range(n):
-        for d in range(dim):
-            mean[d] += velocity[i, d]
-    for d in range(dim):
-        mean[d] /= max(n, 1)
+    mean = _mean_row(velocity)
     fastest = 0.0
     for i in range(n):
         about = 0.0
@@ -75,12 +83,7 @@ def travel(velocity, velocity_after, h, gravity, margin):
 def within_margins(velocity, h, margin, allowance):
     """Whether h |v_i - mean v| <= margin[i] + allowance for every body i."""
     n, dim = velocity.shape
-    mean = np.zeros(dim)
-    for i in range(n):
-        for d in range(dim):
-            mean[d] += velocity[i, d]
-    for d in range(dim):
-        mean[d] /= max(n, 1)
+    mean = _mean_row(velocity)
     for i in range(n):
         about = 0.0
         for d in range(dim):
