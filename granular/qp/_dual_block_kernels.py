@@ -739,14 +739,14 @@ def sphere_operands(form, pair, row_start, mu, q, lower, precondition, scaled, s
     (dual_solver.residual_scale_omega, _reference_velocity), which the CSC gives otherwise."""
     largest = 0.0
     free = 0.0
-    minus_q = -q
     for c in range(pair.shape[0]):
         p = 15 * c
         w_n = _sphere_row_norm(form, p, 0)
         w_t1 = _sphere_row_norm(form, p, 1)
         w_t2 = _sphere_row_norm(form, p, 2)
         largest = max(largest, w_n, w_t1, w_t2)
-        y0, y1, y2 = _sphere_times3(form, pair, c, minus_q)
+        # |A (-q)| = |A q| exactly (a negation rounds nothing): no negated copy of q
+        y0, y1, y2 = _sphere_times3(form, pair, c, q)
         free = max(free, abs(y0), abs(y1), abs(y2))
         dn = 1.0
         dt = 1.0
