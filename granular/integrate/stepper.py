@@ -331,7 +331,7 @@ class Simulation:
         search = self._pairs_may_close(after, self.state.velocity)
         if not self._hooks["extra_contacts"]:      # a drum's contacts come from a find only
             if search and not self._pairs_cover(after):
-                self._search(after)
+                self._search(self._travel(after)[0])
                 search = False
             if not self._left_out_overlap(contacts, after):
                 return None
@@ -351,10 +351,9 @@ class Simulation:
             return None
         return ctx, union
 
-    def _search(self, velocity_after=None) -> None:
-        """The neighbor search's candidate pairs for the margins _travel(velocity_after)
-        gives (kept for _pairs_cover)."""
-        margin, _ = self._travel(velocity_after)
+    def _search(self, margin) -> None:
+        """The neighbor search's candidate pairs for the margins of _travel (kept for
+        _pairs_cover)."""
         self._pairs = self.cell_list.update(self.state.position, self.epsilon, margin)
         if margin is not None:
             self._searched_margin[:] = margin
@@ -365,7 +364,8 @@ class Simulation:
         without a new search. A pair they lack is farther apart than eps + m_a + m_b (m the
         margins they were searched with) and closes by at most h |v_a - w| + h |v_b - w| for
         any w: if h |v_i - mean v| <= m_i + eps / 2 for every body, it ends the step apart. A
-        push that moves the bed as one, or stops it, keeps its searched pairs."""
+        step whose solve slows the bed's relative motion (a landing, a push that stops it)
+        keeps its searched pairs."""
         return bool(_kernels.within_margins(after, self.step_size, self._searched_margin,
                                             0.5 * self.epsilon * (1.0 - 1e-9)))
 
@@ -411,7 +411,7 @@ class Simulation:
         wall_point, wall_velocity = self._wall_motion(state.time)
         margin, reach = self._travel(velocity_after)
         if search:
-            self._search(velocity_after)
+            self._search(margin)
         pair_start, pair_j = self._pairs
         wall_margin = h * np.sqrt(np.sum(wall_velocity**2, axis=1))
         adaptive = margin is not None
