@@ -70,8 +70,9 @@ def row_norms_squared(col_ptr, row_index, values, n_rows, out):
 @njit(cache=True)
 def largest_magnitude(v):
     """|v|_inf (0 for an empty v; NaN where v holds one, as np.abs(v).max()) in one pass:
-    np.abs(v).max() writes a temporary the size of v first (8 ms a solve at 10^5 spheres
-    for q and the bounds)."""
+    np.abs(v).max() writes a temporary the size of v first (10 MB for the bounds of 10^5
+    spheres: 1.3 against 0.8 ms a call there, alone; more in a run, where the temporary's
+    pages are fresh)."""
     largest = 0.0
     unordered = False
     for i in range(v.shape[0]):
