@@ -316,7 +316,9 @@ def sphere_layout(body, pair, sphere):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _sphere_scatter3(sphere, pair, c, g0, g1, g2, out):
-    """out += B_c^T (g0, g1, g2) for contact c in the sphere form (sphere_layout)."""
+    """B_c^T (g0, g1, g2) for contact c in the sphere form (sphere_layout): its second body's
+    six entries added into out, its first body's six returned (the caller holds the first
+    body's sums: _scatter)."""
     p = 15 * c
     w0 = sphere[p] * g0 + sphere[p + 3] * g1 + sphere[p + 6] * g2
     w1 = sphere[p + 1] * g0 + sphere[p + 4] * g1 + sphere[p + 7] * g2
@@ -330,20 +332,14 @@ def _sphere_scatter3(sphere, pair, c, g0, g1, g2, out):
     beta = sphere[p + 12]
     alpha_a = sphere[p + 13]
     alpha_b = sphere[p + 14]
-    a = pair[c, 0]
     b = pair[c, 1]
-    out[a] += w0
-    out[a + 1] += w1
-    out[a + 2] += w2
-    out[a + 3] += alpha_a * c0
-    out[a + 4] += alpha_a * c1
-    out[a + 5] += alpha_a * c2
     out[b] += beta * w0
     out[b + 1] += beta * w1
     out[b + 2] += beta * w2
     out[b + 3] += alpha_b * c0
     out[b + 4] += alpha_b * c1
     out[b + 5] += alpha_b * c2
+    return w0, w1, w2, alpha_a * c0, alpha_a * c1, alpha_a * c2
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -369,40 +365,89 @@ def _sphere_times3(sphere, pair, c, x):
             sphere[p + 6] * u0 + sphere[p + 7] * u1 + sphere[p + 8] * u2)
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _store6(out, a, s0, s1, s2, s3, s4, s5):
+    out[a] = s0
+    out[a + 1] = s1
+    out[a + 2] = s2
+    out[a + 3] = s3
+    out[a + 4] = s4
+    out[a + 5] = s5
+
+
 @_pass
 def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, lo, hi, gamma,
              out):
     """out[cols_c] += B_c^T gamma_c for the contacts lo..hi-1."""
-    if FORM == BODY3:
+    if FORM == BODY3 or FORM == BODY_FACETS:
+        if FORM == BODY_FACETS:
+            cos, sin = _facet_angles(rows)
+        # The first body's six sums are held here over its run of contacts (contacts are
+        # sorted by their key, first body first: ~4.5 a body on the 3D bed) and stored once,
+        # instead of each contact adding into memory what the one before it has just
+        # stored: the same additions in the same order, whatever the order of the contacts.
+        # A^T gamma 4.6 -> 3.4 ns a contact, the solve 0.92x on the 1000-sphere bed
+        # (docs/solvers.md). A contact with one body adds zeros on its second side, which
+        # names the first body: what the held sums overwrite.
+        run = -1
+        s0 = s1 = s2 = s3 = s4 = s5 = 0.0
         for c in range(lo, hi):
             if FAR and c + PREFETCH_AHEAD < hi:
                 _prefetch(out, pair[c + PREFETCH_AHEAD, 1])
-            _sphere_scatter3(body, pair, c, gamma[3 * c], gamma[3 * c + 1], gamma[3 * c + 2],
-                             out)
-    elif FORM == BODY2:        # 2D: two rows, three dofs a side
+            if FORM == BODY3:
+                g0 = gamma[3 * c]
+                g1 = gamma[3 * c + 1]
+                g2 = gamma[3 * c + 2]
+            else:       # 3D facets (facet_layout): B_c^T (C^T gamma_c)
+                g0 = 0.0
+                g1 = 0.0
+                g2 = 0.0
+                for k in range(rows):
+                    gk = gamma[rows * c + k]
+                    g0 += gk
+                    g1 += cos[k] * gk
+                    g2 += sin[k] * gk
+            a = pair[c, 0]
+            if a != run:
+                if run >= 0:
+                    _store6(out, run, s0, s1, s2, s3, s4, s5)
+                run = a
+                s0, s1, s2, s3, s4, s5 = out[a], out[a + 1], out[a + 2], out[a + 3], \
+                    out[a + 4], out[a + 5]
+            w0, w1, w2, w3, w4, w5 = _sphere_scatter3(body, pair, c, g0, g1, g2, out)
+            s0 += w0
+            s1 += w1
+            s2 += w2
+            s3 += w3
+            s4 += w4
+            s5 += w5
+        if run >= 0:
+            _store6(out, run, s0, s1, s2, s3, s4, s5)
+    elif FORM == BODY2:        # 2D: two rows, three dofs a side; the first body held as above
+        run = -1
+        s0 = s1 = s2 = 0.0
         for c in range(lo, hi):
             g0 = gamma[2 * c]
             g1 = gamma[2 * c + 1]
             a = pair[c, 0]
             b = pair[c, 1]
+            if a != run:
+                if run >= 0:
+                    out[run] = s0
+                    out[run + 1] = s1
+                    out[run + 2] = s2
+                run = a
+                s0, s1, s2 = out[a], out[a + 1], out[a + 2]
+            p = 12 * c
+            s0 += body[p] * g0 + body[p + 1] * g1
+            s1 += body[p + 2] * g0 + body[p + 3] * g1
+            s2 += body[p + 4] * g0 + body[p + 5] * g1
             for m in range(3):
-                p = 12 * c + 2 * m
-                out[a + m] += body[p] * g0 + body[p + 1] * g1
-                out[b + m] += body[p + 6] * g0 + body[p + 7] * g1
-    elif FORM == BODY_FACETS:        # 3D facets (facet_layout): B_c^T (C^T gamma_c)
-        cos, sin = _facet_angles(rows)
-        for c in range(lo, hi):
-            g0 = 0.0
-            g1 = 0.0
-            g2 = 0.0
-            for k in range(rows):
-                gk = gamma[rows * c + k]
-                g0 += gk
-                g1 += cos[k] * gk
-                g2 += sin[k] * gk
-            if FAR and c + PREFETCH_AHEAD < hi:
-                _prefetch(out, pair[c + PREFETCH_AHEAD, 1])
-            _sphere_scatter3(body, pair, c, g0, g1, g2, out)
+                out[b + m] += body[p + 6 + 2 * m] * g0 + body[p + 7 + 2 * m] * g1
+        if run >= 0:
+            out[run] = s0
+            out[run + 1] = s1
+            out[run + 2] = s2
     elif FORM == COLUMNS3:
         for c in range(lo, hi):
             g0 = gamma[3 * c]
