@@ -97,7 +97,8 @@ def pass_times(qp, warm_impulse, repeats):
         times = {
             "A^T gamma - q": best_seconds(lambda: kernels.transpose_times_minus(
                 *ops, gamma, qp.q, x, partial), repeats),
-            "A x - l": best_seconds(lambda: kernels.times_minus(*ops, x, lower, g), repeats),
+            "A x - l": best_seconds(lambda: kernels.times_minus(*ops, x, lower, g, partial),
+                                    repeats),
             "power estimate (8)": best_seconds(lambda: kernels.power_lipschitz(
                 *ops, 8, *work, partial), max(1, repeats // 10)),
         }

@@ -205,7 +205,7 @@ def test_body_form_passes_match_the_column_passes(dim, dof):
     for ops in ((*columns, *bk.NO_BODIES), laid):
         out_x, out_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
         bk.kernels(ops, 1).transpose_times_minus(*ops, gamma, qp.q, out_x, np.empty((1, qp.n_vars)))
-        bk.kernels(ops, 1).times_minus(*ops, x, qp.lower, out_g)
+        bk.kernels(ops, 1).times_minus(*ops, x, qp.lower, out_g, np.empty((1, qp.n_vars)))
         results.append((out_x, out_g))
     csc_x, csc_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
     transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q, csc_x)
@@ -382,7 +382,7 @@ def test_facet_form_passes_match_the_csc():
     gamma, x = rng.normal(size=qp.n_rows), rng.normal(size=qp.n_vars)
     out_x, out_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
     bk.kernels(ops, 1).transpose_times_minus(*ops, gamma, qp.q, out_x, np.empty((1, qp.n_vars)))
-    bk.kernels(ops, 1).times_minus(*ops, x, qp.lower, out_g)
+    bk.kernels(ops, 1).times_minus(*ops, x, qp.lower, out_g, np.empty((1, qp.n_vars)))
     csc_x, csc_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
     transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q, csc_x)
     times_minus(qp.col_ptr, qp.row_index, qp.values, x, qp.lower, csc_g)

@@ -77,7 +77,7 @@ FACET_ROWS = -1     # ROWS of the facet forms: m >= 4 rows of eq. (16) per conta
 _FORMS = {BODY3: ("body3", 3), BODY2: ("body2", 2), BODY_FACETS: ("body_facets", FACET_ROWS),
           COLUMNS3: ("columns3", 3), COLUMNS2: ("columns2", 2),
           COLUMN_FACETS: ("column_facets", FACET_ROWS), COLUMNS: ("columns", MIXED)}
-FORM = ROWS = FAR = None        # each variant's namespace sets them
+FORM = ROWS = FAR = PARALLEL = None        # each variant's namespace sets them
 
 # numba's fastmath flags of the passes: sums may be reordered (and a * b + c fused), so the
 # loops that add up over the contacts (the projected step's |candidate - y|^2, the curvature
@@ -343,23 +343,23 @@ def _sphere_scatter3(sphere, pair, c, g0, g1, g2, out):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _sphere_times3(sphere, pair, c, x):
-    """B_c x for contact c in the sphere form (sphere_layout)."""
+def _sphere_times3(sphere, c, b, xa0, xa1, xa2, xa3, xa4, xa5, x):
+    """B_c x for contact c in the sphere form (sphere_layout): its first body's six entries
+    of x given (xa0..xa5: the caller holds them over the body's contacts), its second body's
+    (b) read."""
     p = 15 * c
-    a = pair[c, 0]
-    b = pair[c, 1]
     beta = sphere[p + 12]
     alpha_a = sphere[p + 13]
     alpha_b = sphere[p + 14]
-    o0 = alpha_a * x[a + 3] + alpha_b * x[b + 3]
-    o1 = alpha_a * x[a + 4] + alpha_b * x[b + 4]
-    o2 = alpha_a * x[a + 5] + alpha_b * x[b + 5]
+    o0 = alpha_a * xa3 + alpha_b * x[b + 3]
+    o1 = alpha_a * xa4 + alpha_b * x[b + 4]
+    o2 = alpha_a * xa5 + alpha_b * x[b + 5]
     n0 = sphere[p + 9]
     n1 = sphere[p + 10]
     n2 = sphere[p + 11]
-    u0 = x[a] + beta * x[b] + o1 * n2 - o2 * n1
-    u1 = x[a + 1] + beta * x[b + 1] + o2 * n0 - o0 * n2
-    u2 = x[a + 2] + beta * x[b + 2] + o0 * n1 - o1 * n0
+    u0 = xa0 + beta * x[b] + o1 * n2 - o2 * n1
+    u1 = xa1 + beta * x[b + 1] + o2 * n0 - o0 * n2
+    u2 = xa2 + beta * x[b + 2] + o0 * n1 - o1 * n0
     return (sphere[p] * u0 + sphere[p + 1] * u1 + sphere[p + 2] * u2,
             sphere[p + 3] * u0 + sphere[p + 4] * u1 + sphere[p + 5] * u2,
             sphere[p + 6] * u0 + sphere[p + 7] * u1 + sphere[p + 8] * u2)
@@ -506,21 +506,42 @@ def _transpose_times_minus(rows, block, cols, block_start, col_start, row_start,
 
 @_pass
 def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, body, x, lower,
-                 g):
+                 g, partial):
     """g = B x - l: per contact, its columns of x gathered through its block (the branch on
     `rows` outside the loops: inside them the loop ran 4x slower within apgd; the body
     form's 3D and 2D loops are written apart for the same reason: one loop over `dof` and
-    `rows` made the 2D gather 2.6x slower, 8.8 -> 23 ns per contact)."""
+    `rows` made the 2D gather 2.6x slower, 8.8 -> 23 ns per contact). The parallel
+    variant's 3D body forms split the contacts into partial.shape[0] chunks (its threads)."""
     n_contacts = row_start.shape[0] - 1
-    if FORM == BODY3:
-        for c in prange(n_contacts):
-            if FAR and c + PREFETCH_AHEAD < n_contacts:
-                _prefetch(x, pair[c + PREFETCH_AHEAD, 1])
-            y0, y1, y2 = _sphere_times3(body, pair, c, x)
-            g[3 * c] = y0 - lower[3 * c]
-            g[3 * c + 1] = y1 - lower[3 * c + 1]
-            g[3 * c + 2] = y2 - lower[3 * c + 2]
-    elif FORM == BODY2:        # 2D
+    if FORM == BODY3 or FORM == BODY_FACETS:
+        if FORM == BODY_FACETS:
+            cos, sin = _facet_angles(rows)
+        # each chunk's contacts in order, the first body's six entries of x held over its
+        # run of contacts as _scatter holds its sums: A x 3.8 -> 3.3 ns a contact on the
+        # 1000-sphere bed (in the parallel variant one chunk a thread: partial's rows)
+        chunks = partial.shape[0] if PARALLEL else 1
+        for t in prange(chunks):
+            run = -1
+            xa0 = xa1 = xa2 = xa3 = xa4 = xa5 = 0.0
+            for c in range(t * n_contacts // chunks, (t + 1) * n_contacts // chunks):
+                if FAR and c + PREFETCH_AHEAD < n_contacts:
+                    _prefetch(x, pair[c + PREFETCH_AHEAD, 1])
+                a = pair[c, 0]
+                if a != run:
+                    run = a
+                    xa0, xa1, xa2, xa3, xa4, xa5 = x[a], x[a + 1], x[a + 2], x[a + 3], \
+                        x[a + 4], x[a + 5]
+                y0, y1, y2 = _sphere_times3(body, c, pair[c, 1], xa0, xa1, xa2, xa3, xa4,
+                                            xa5, x)
+                if FORM == BODY3:
+                    g[3 * c] = y0 - lower[3 * c]
+                    g[3 * c + 1] = y1 - lower[3 * c + 1]
+                    g[3 * c + 2] = y2 - lower[3 * c + 2]
+                else:       # 3D facets (facet_layout): C (B_c x) - l
+                    for k in range(rows):
+                        r = rows * c + k
+                        g[r] = y0 + cos[k] * y1 + sin[k] * y2 - lower[r]
+    elif FORM == BODY2:        # 2D (holding the first body's entries here gained nothing)
         for c in prange(n_contacts):
             y0 = -lower[2 * c]
             y1 = -lower[2 * c + 1]
@@ -534,15 +555,6 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, bod
                 y1 += body[p + 1] * xa + body[p + 7] * xb
             g[2 * c] = y0
             g[2 * c + 1] = y1
-    elif FORM == BODY_FACETS:        # 3D facets (facet_layout): C (B_c x) - l
-        cos, sin = _facet_angles(rows)
-        for c in prange(n_contacts):
-            if FAR and c + PREFETCH_AHEAD < n_contacts:
-                _prefetch(x, pair[c + PREFETCH_AHEAD, 1])
-            y0, y1, y2 = _sphere_times3(body, pair, c, x)
-            for k in range(rows):
-                r = rows * c + k
-                g[r] = y0 + cos[k] * y1 + sin[k] * y2 - lower[r]
     elif FORM == COLUMNS3:
         for c in prange(n_contacts):
             c0 = col_start[c]
@@ -581,7 +593,8 @@ def _evaluate(rows, block, cols, block_start, col_start, row_start, pair, body, 
               x, g, partial):
     _transpose_times_minus(rows, block, cols, block_start, col_start, row_start, pair, body,
                            gamma, q, x, partial)
-    _times_minus(rows, block, cols, block_start, col_start, row_start, pair, body, x, lower, g)
+    _times_minus(rows, block, cols, block_start, col_start, row_start, pair, body, x, lower, g,
+                 partial)
 
 
 @_pass
@@ -791,7 +804,9 @@ def sphere_operands(form, pair, row_start, mu, q, lower, precondition, scaled, s
         w_t2 = _sphere_row_norm(form, p, 2)
         largest = max(largest, w_n, w_t1, w_t2)
         # |A (-q)| = |A q| exactly (a negation rounds nothing): no negated copy of q
-        y0, y1, y2 = _sphere_times3(form, pair, c, q)
+        a = pair[c, 0]
+        y0, y1, y2 = _sphere_times3(form, c, pair[c, 1], q[a], q[a + 1], q[a + 2], q[a + 3],
+                                    q[a + 4], q[a + 5], q)
         free = max(free, abs(y0), abs(y1), abs(y2))
         dn = 1.0
         dt = 1.0
@@ -998,7 +1013,7 @@ def _variant(form: int, parallel: bool, far: bool) -> Kernels:
     the operands, which numba compiles for. (Inlining the passes into the kernels instead,
     inline="always", made the serial apgd compile in 49 s instead of 3.)"""
     name, rows = _FORMS[form]
-    namespace = dict(globals(), FORM=form, ROWS=rows, FAR=far)
+    namespace = dict(globals(), FORM=form, ROWS=rows, FAR=far, PARALLEL=parallel)
     suffix = f"_{name}" + ("_far" if far else "") + ("_parallel" if parallel else "")
     for function in _PASSES:
         twin = types.FunctionType(function.__code__, namespace, function.__name__ + suffix,
