@@ -114,6 +114,24 @@ def test_a_run_from_a_trajectory_frame_starts_at_that_frame(tmp_path):
         assert np.array_equal(v, settled.velocity[k])
 
 
+@pytest.mark.parametrize("through, refused", [(0.002, False), (0.009, False), (0.02, True)])
+def test_a_body_a_little_through_the_floor_starts_and_one_further_through_is_refused(
+        tmp_path, through, refused):
+    """A frame of a run holds the overlaps its solves left (the settled bed of the test
+    above: 3.7e-10 m into the floor): up to 1 % of a body's radius through a wall it starts;
+    further through, it would be thrown back at the recovery speed and is refused."""
+    position, radius, velocity = loose_bodies()
+    position[0, 2] = radius[0] * (1.0 - through)
+    config = file_config(write_csv(tmp_path / "bed.csv", position, radius, velocity))
+    if refused:
+        with pytest.raises(ConfigError, match=r"^bodies\.0\.file\.path: body 0 of the group .* "
+                           r"reaches outside the container box .* more than 1% of its radius"):
+            driver.run(config, tmp_path / "run", quiet=True)
+        return
+    x, _, _ = first_frame(config, tmp_path / "run")
+    assert x[0, 2] == position[0, 2]
+
+
 def test_a_relative_path_is_taken_from_the_config_files_directory(tmp_path):
     position, radius, _ = loose_bodies()
     (tmp_path / "beds").mkdir()

@@ -26,13 +26,20 @@ def sample_radii(size: dict, count: int, rng) -> np.ndarray:
     return np.clip(radii, size["min"] or 0.0, size["max"] or np.inf)
 
 
+# the share of its radius by which a body may start through a wall of the box
+WALL_OVERLAP_SLACK = 0.01
+
+
 def _check_inside_container(container: dict, positions, radii, key: str, where: str) -> None:
     """A body that starts through a wall of the box would be thrown back in at the recovery
-    speed: refused (above an open top is fine: it falls in)."""
+    speed: refused (above an open top is fine: it falls in). An overlap of up to
+    WALL_OVERLAP_SLACK of the body's radius is not refused: a frame of a granular run (a
+    trajectory.h5 read back as a start) holds the overlaps its solves left, nanometres to a
+    few micrometres, which the run pushes apart at once."""
     if container["kind"] != "box":
         return
     lower, upper = np.array(container["lower"]), np.array(container["upper"])
-    slack = 1e-9 * np.abs(upper - lower)
+    slack = 1e-9 * np.abs(upper - lower) + WALL_OVERLAP_SLACK * radii[:, None]
     below = positions - radii[:, None] < lower - slack
     above = positions + radii[:, None] > upper + slack
     if container["open_top"]:
@@ -42,7 +49,8 @@ def _check_inside_container(container: dict, positions, radii, key: str, where: 
         k = int(outside[0])
         raise ConfigError(f"{key}.{where}: body {k} of the group (centre "
                           f"{positions[k].tolist()}, radius {radii[k]:g}) reaches outside the "
-                          f"container box {container['lower']} .. {container['upper']}")
+                          f"container box {container['lower']} .. {container['upper']} (by "
+                          f"more than {WALL_OVERLAP_SLACK:.0%} of its radius)")
 
 
 def _placed(group: dict, radii, placed_x, placed_r, rng, key: str) -> np.ndarray:
