@@ -84,8 +84,10 @@ def main(argv=None) -> None:
         settings_new[key] = float(value)
     base = load_tree(args.base, "granular.qp.dual_solver")
     bench = load_tree(args.base, "granular.bench.step")
-    new = load_tree(args.new, "granular.qp.dual_solver")
+    # recorded before NEW_TREE is imported: the stepper imports some modules as it runs,
+    # which would otherwise come from NEW_TREE and make the recorded steps its own
     problems = record_steps(bench, args)
+    new = load_tree(args.new, "granular.qp.dual_solver")
     solvers = [base.DualSolver(base.DualSettings(tolerance=args.tolerance)),
                new.DualSolver(new.DualSettings(tolerance=args.tolerance, **settings_new))]
     for solver in solvers:                      # compile or load both trees' kernels

@@ -170,7 +170,9 @@ def test_block_form_matches_csc_and_clarabel(dim, mixed):
     assert reference.solved and csc.solved and plain.solved and pre.solved
     scale = np.abs(reference.x).max()
     assert plain.iterations == csc.iterations
-    assert np.abs(plain.x - csc.x).max() < 1e-12 * scale
+    # the same iterates up to rounding: a failed step's estimate is twice the curvature it
+    # measured (_dual_kernels.grown_lipschitz), a sum each layout rounds its own way
+    assert np.abs(plain.x - csc.x).max() < 1e-10 * scale
     for result in (csc, pre):
         assert objective(qp, result.x) == pytest.approx(objective(qp, reference.x), rel=1e-7)
         assert np.abs(result.x - reference.x).max() < 1e-4 * scale
@@ -578,3 +580,20 @@ def test_config_friction_tolerance_reaches_the_solver_and_auto_takes_3x_on_3d_co
     assert settings(_friction_config("auto", dim=2)).friction_tolerance is None
     with pytest.raises(ConfigError, match=r"^run\.solver\.friction_tolerance: got 0"):
         _friction_config("auto", friction_tolerance=0)
+
+
+def test_a_failed_step_sets_the_lipschitz_estimate_from_the_curvature_it_measured():
+    """After a failed upper-model test APGD takes twice the curvature the step measured
+    along d (r = d.(g_c - g_y) / |d|^2 > L), never less than twice L, at most 16 L, and a
+    curvature that is not a number doubles L."""
+    from granular.qp._dual_kernels import grown_lipschitz, upper_model_holds
+    L = 3.0
+    for r in (3.3, 4.5, 11.0):       # r / L from 1.1 (just failed) to 3.7
+        curvature, quadratic = r * 0.02, 0.02
+        assert not upper_model_holds(curvature, quadratic, L)
+        grown = grown_lipschitz(curvature, quadratic, L)
+        assert grown == pytest.approx(max(2.0 * r, 2.0 * L), rel=1e-14)
+        assert upper_model_holds(curvature, quadratic, grown)
+    assert grown_lipschitz(1e6, 1.0, L) == 16.0 * L
+    assert grown_lipschitz(np.nan, 1.0, L) == 2.0 * L
+    assert grown_lipschitz(np.inf, 1.0, L) == 16.0 * L

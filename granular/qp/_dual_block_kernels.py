@@ -58,7 +58,7 @@ from numba.core import cgutils
 from numba.core import types as numba_types
 from numba.extending import intrinsic
 
-from ._dual_kernels import _copy
+from ._dual_kernels import LIPSCHITZ_DECAY, _copy, grown_lipschitz, upper_model_holds
 from ._gauss_seidel_kernels import _block_times3
 
 MIXED = 0      # `rows` when contacts differ in their number of rows (1, 2 or 3)
@@ -898,8 +898,8 @@ def apgd(rows, block, cols, block_start, col_start, row_start, pair, body, q, lo
          mu_original, scale, inverse, omega, friction_weight, gamma, lipschitz, tolerance,
          max_iterations, sparse_checks, x, x_c, g, g_y, g_c, y, candidate, best, partial):
     """Accelerated projected gradient (_dual_kernels.apgd's iteration: Nesterov steps, the
-    curvature test of the quadratic upper model, L relaxed by 0.9 per step, gradient
-    restarts) on the block form (cones of mu: mu' when preconditioned), from the warm start
+    curvature test of the quadratic upper model and grown_lipschitz, L relaxed by 0.9 per
+    step, gradient restarts) on the block form (cones of mu: mu' when preconditioned), from the warm start
     in gamma (projected on K first). Stops when residual(mu_original, scale, inverse, omega,
     friction_weight) <= tolerance, measured after every iteration or, with sparse_checks,
     when _residual_due.
@@ -944,9 +944,9 @@ def apgd(rows, block, cols, block_start, col_start, row_start, pair, body, q, lo
             for i in prange(n):
                 curvature += (candidate[i] - y[i]) * (g_c[i] - g_y[i])
                 s += g_y[i] * (candidate[i] - gamma[i])
-            if curvature <= L * quadratic or L > 1e30:
+            if upper_model_holds(curvature, quadratic, L):
                 break
-            L *= 2.0
+            L = grown_lipschitz(curvature, quadratic, L)
         if not sparse_checks or _residual_due(iterations, max_iterations, measured, tolerance):
             current = _residual(rows, candidate, g_c, row_start, mu_original, scale, inverse,
                                 omega, terms, friction_weight)
@@ -979,7 +979,7 @@ def apgd(rows, block, cols, block_start, col_start, row_start, pair, body, q, lo
             best_residual = current
         best_is_current = improved
         theta = theta_new
-        L *= 0.9
+        L *= LIPSCHITZ_DECAY
     if best_is_current:
         if iterations > 0:
             _copy(x_c, x)

@@ -17,8 +17,8 @@ Two operator forms share one loop:
   * explicit (a local problem (W, q, mu) as in FCLIB): W in CSR, g = W r + q.
 
 The iteration is Nesterov's accelerated projected gradient with an adaptive Lipschitz estimate
-(backtracking up by 2, relaxing by 0.9 per step) and gradient restarts, in the manner of Mazhar
-et al. (2015). Because x and g are affine in gamma, the extrapolated point's x and g are the
+(a failed step sets it to twice the curvature it measured, each step relaxes it by 0.9) and
+gradient restarts, in the manner of Mazhar et al. (2015). Because x and g are affine in gamma, the extrapolated point's x and g are the
 same combination of the iterates' x and g: one A^T and one A pass per iteration (plus one pair
 per backtrack), and the residual at every accepted iterate comes for free.
 """
@@ -253,12 +253,14 @@ def power_lipschitz(factored, ptr, index, values, n_rows, n_vars, iterations, wo
     return estimate if estimate > 0.0 else 1.0
 
 
-# APGD's step-size rules, one place for the one-rank kernel (apgd) and the loop over MPI
-# ranks (parallel/distributed_dual.py): backtracking doubles L until the quadratic upper
-# model holds (never past LIPSCHITZ_CAP), and each iteration relaxes it by LIPSCHITZ_DECAY
+# APGD's step-size rules, one place for the one-rank kernels (apgd here and in
+# _dual_block_kernels.py) and the loop over MPI ranks (parallel/distributed_dual.py):
+# backtracking grows L until the quadratic upper model holds (grown_lipschitz; never past
+# LIPSCHITZ_CAP), and each iteration relaxes it by LIPSCHITZ_DECAY
 LIPSCHITZ_GROWTH = 2.0
 LIPSCHITZ_DECAY = 0.9
 LIPSCHITZ_CAP = 1e30
+LIPSCHITZ_JUMP = 16.0
 
 
 @njit(cache=True)
@@ -292,6 +294,24 @@ def upper_model_holds(curvature, quadratic, L):
     differences of f values avoids their cancellation near the optimum, where it would make
     L grow without bound."""
     return curvature <= L * quadratic or L > LIPSCHITZ_CAP
+
+
+@njit(cache=True)
+def grown_lipschitz(curvature, quadratic, L):
+    """The estimate after a failed upper-model test: LIPSCHITZ_GROWTH times the curvature the
+    step measured along d, r = d.(g_c - g_y) / |d|^2 (the failure says r > L), instead of
+    LIPSCHITZ_GROWTH times L. The larger estimate fails the test less often afterwards: on
+    the 1000-sphere bed's 20 shaken QPs 305 failed tests instead of 493 in 3324 iterations
+    instead of 3271, 0.95x the solve time (docs/solvers.md, "The step after a failed
+    test"). At most LIPSCHITZ_JUMP times L: the largest r / L a failure measured there was
+    4.3 (solved to 1e-7), while an r made by rounding, where |d| is tiny, could be any size,
+    and the 0.9 relaxation would take ~26 steps to undo each 16x. A curvature that is not a
+    number leaves the plain doubling, which ends at LIPSCHITZ_CAP."""
+    measured = LIPSCHITZ_GROWTH * (curvature / quadratic)
+    doubled = LIPSCHITZ_GROWTH * L
+    if not measured > doubled:
+        return doubled
+    return min(measured, LIPSCHITZ_JUMP * L)
 
 
 @njit(cache=True)
@@ -344,7 +364,7 @@ def apgd(factored, ptr, index, values, q, lower, row_start, mu, exact, gamma, li
             curvature, quadratic, uphill = step_products(candidate, y, g_c, g_y, gamma)
             if upper_model_holds(curvature, quadratic, L):
                 break
-            L *= LIPSCHITZ_GROWTH
+            L = grown_lipschitz(curvature, quadratic, L)
         theta_new, momentum = momentum_of(theta)
         # gradient restart: the step went uphill along the gradient at y
         restart = uphill > 0.0
