@@ -81,7 +81,7 @@ def main(argv=None) -> None:
     settings_new = {}
     for item in args.new_settings:
         key, _, value = item.partition("=")
-        settings_new[key] = float(value)
+        settings_new[key] = int(value) if value.isdigit() else float(value)
     base = load_tree(args.base, "granular.qp.dual_solver")
     bench = load_tree(args.base, "granular.bench.step")
     # recorded before NEW_TREE is imported: the stepper imports some modules as it runs,

@@ -179,8 +179,10 @@ SOLVER = Section("solver", "The QP solver of eq. (16) (docs/solvers.md). Each so
           "on the exact cone runs its block kernels on this many of numba's threads for "
           "problems of 20000 contacts or more (about 5000 spheres; smaller ones stay serial); "
           "other solvers ignore it. At most NUMBA_NUM_THREADS (numba's default: the cores). "
-          "Pays only where the cores are otherwise idle: 1.8-1.9x on 2 threads at 10^4 "
-          "spheres (docs/solvers.md, Threads)", 1, minimum=1),
+          "Pays only where the cores are otherwise idle, and by machine: 1.8-1.9x on 2 "
+          "threads at 10^4 spheres on one, 1.1-1.2x at 10^5 and none below on a faster one, "
+          "best there under NUMBA_THREADING_LAYER=omp (docs/solvers.md, Threads)", 1,
+          minimum=1),
     Field("fallback", "choice", "solver for a step still unsolved after the retry (its "
           "status in log.jsonl then reads `fallback clarabel: ...`); none: no fallback",
           "clarabel", choices=("clarabel", "none")),
