@@ -170,9 +170,7 @@ def test_block_form_matches_csc_and_clarabel(dim, mixed):
     assert reference.solved and csc.solved and plain.solved and pre.solved
     scale = np.abs(reference.x).max()
     assert plain.iterations == csc.iterations
-    # the same iterates up to rounding: a failed step's estimate is twice the curvature it
-    # measured (_dual_kernels.grown_lipschitz), a sum each layout rounds its own way
-    assert np.abs(plain.x - csc.x).max() < 1e-10 * scale
+    assert np.abs(plain.x - csc.x).max() < 1e-12 * scale
     for result in (csc, pre):
         assert objective(qp, result.x) == pytest.approx(objective(qp, reference.x), rel=1e-7)
         assert np.abs(result.x - reference.x).max() < 1e-4 * scale

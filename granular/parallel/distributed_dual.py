@@ -204,7 +204,7 @@ class DistributedDual:
                     *kernels.step_products(candidate, y, g_c, g_y, gamma))
                 if kernels.upper_model_holds(curvature, quadratic, L):
                     break
-                L = kernels.grown_lipschitz(curvature, quadratic, L)
+                L *= kernels.LIPSCHITZ_GROWTH
             theta_new, momentum = kernels.momentum_of(theta)
             restart = uphill > 0.0
             gamma_old[:] = gamma

@@ -58,7 +58,8 @@ from numba.core import cgutils
 from numba.core import types as numba_types
 from numba.extending import intrinsic
 
-from ._dual_kernels import LIPSCHITZ_DECAY, _copy, grown_lipschitz, upper_model_holds
+from ._dual_kernels import (LIPSCHITZ_DECAY, LIPSCHITZ_GROWTH, _copy, grown_lipschitz,
+                            upper_model_holds)
 from ._gauss_seidel_kernels import _block_times3
 
 MIXED = 0      # `rows` when contacts differ in their number of rows (1, 2 or 3)
@@ -881,7 +882,7 @@ def _step(rows, y, g_y, step, row_start, mu, candidate):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _residual_due(iteration, max_iterations, last, tolerance):
-    """Whether apgd with sparse_checks measures its stopping residual after `iteration`
+    """Whether apgd, preconditioned, measures its stopping residual after `iteration`
     (counted from 1), `last` being the one it measured last: after each of the first 8, then
     every 4th, the last, and every one once a measured residual came within 2x of the
     tolerance. On the preconditioned blocks of the 3D bed the measure is a pass as costly as
@@ -896,13 +897,15 @@ def _residual_due(iteration, max_iterations, last, tolerance):
 @_pass
 def apgd(rows, block, cols, block_start, col_start, row_start, pair, body, q, lower, mu,
          mu_original, scale, inverse, omega, friction_weight, gamma, lipschitz, tolerance,
-         max_iterations, sparse_checks, x, x_c, g, g_y, g_c, y, candidate, best, partial):
+         max_iterations, preconditioned, x, x_c, g, g_y, g_c, y, candidate, best, partial):
     """Accelerated projected gradient (_dual_kernels.apgd's iteration: Nesterov steps, the
-    curvature test of the quadratic upper model and grown_lipschitz, L relaxed by 0.9 per
-    step, gradient restarts) on the block form (cones of mu: mu' when preconditioned), from the warm start
+    curvature test of the quadratic upper model, L relaxed by 0.9 per step, gradient
+    restarts) on the block form (cones of mu: mu' when preconditioned), from the warm start
     in gamma (projected on K first). Stops when residual(mu_original, scale, inverse, omega,
-    friction_weight) <= tolerance, measured after every iteration or, with sparse_checks,
-    when _residual_due.
+    friction_weight) <= tolerance, measured after every iteration or, preconditioned, when
+    _residual_due. A failed curvature test doubles L, or, preconditioned, sets it from the
+    curvature the step measured (_dual_kernels.grown_lipschitz; the unscaled polyhedral
+    iteration keeps the doubling: docs/solvers.md, "The step after a failed test").
 
     On return gamma holds the best iterate seen (lowest residual) and x, g belong to it.
     Returns (iterations, residual, final Lipschitz estimate, converged). x is not carried
@@ -946,8 +949,10 @@ def apgd(rows, block, cols, block_start, col_start, row_start, pair, body, q, lo
                 s += g_y[i] * (candidate[i] - gamma[i])
             if upper_model_holds(curvature, quadratic, L):
                 break
-            L = grown_lipschitz(curvature, quadratic, L)
-        if not sparse_checks or _residual_due(iterations, max_iterations, measured, tolerance):
+            L = grown_lipschitz(curvature, quadratic, L) if preconditioned else \
+                LIPSCHITZ_GROWTH * L
+        if not preconditioned or _residual_due(iterations, max_iterations, measured,
+                                               tolerance):
             current = _residual(rows, candidate, g_c, row_start, mu_original, scale, inverse,
                                 omega, terms, friction_weight)
             measured = current

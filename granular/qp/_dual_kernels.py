@@ -17,8 +17,8 @@ Two operator forms share one loop:
   * explicit (a local problem (W, q, mu) as in FCLIB): W in CSR, g = W r + q.
 
 The iteration is Nesterov's accelerated projected gradient with an adaptive Lipschitz estimate
-(a failed step sets it to twice the curvature it measured, each step relaxes it by 0.9) and
-gradient restarts, in the manner of Mazhar et al. (2015). Because x and g are affine in gamma, the extrapolated point's x and g are the
+(backtracking up by 2, relaxing by 0.9 per step) and gradient restarts, in the manner of Mazhar
+et al. (2015). Because x and g are affine in gamma, the extrapolated point's x and g are the
 same combination of the iterates' x and g: one A^T and one A pass per iteration (plus one pair
 per backtrack), and the residual at every accepted iterate comes for free.
 """
@@ -255,8 +255,9 @@ def power_lipschitz(factored, ptr, index, values, n_rows, n_vars, iterations, wo
 
 # APGD's step-size rules, one place for the one-rank kernels (apgd here and in
 # _dual_block_kernels.py) and the loop over MPI ranks (parallel/distributed_dual.py):
-# backtracking grows L until the quadratic upper model holds (grown_lipschitz; never past
-# LIPSCHITZ_CAP), and each iteration relaxes it by LIPSCHITZ_DECAY
+# backtracking doubles L until the quadratic upper model holds (never past LIPSCHITZ_CAP;
+# the preconditioned block iteration grows it by grown_lipschitz instead), and each
+# iteration relaxes it by LIPSCHITZ_DECAY
 LIPSCHITZ_GROWTH = 2.0
 LIPSCHITZ_DECAY = 0.9
 LIPSCHITZ_CAP = 1e30
@@ -306,7 +307,11 @@ def grown_lipschitz(curvature, quadratic, L):
     test"). At most LIPSCHITZ_JUMP times L: the largest r / L a failure measured there was
     4.3 (solved to 1e-7), while an r made by rounding, where |d| is tiny, could be any size,
     and the 0.9 relaxation would take ~26 steps to undo each 16x. A curvature that is not a
-    number leaves the plain doubling, which ends at LIPSCHITZ_CAP."""
+    number leaves the plain doubling, which ends at LIPSCHITZ_CAP. The preconditioned block
+    iteration (the exact cone) takes it; the unscaled polyhedral rows keep the doubling:
+    with this rule, step 80 of the 2D bed under a 1000x heavier disk (tests/test_hard_cases)
+    ended at 1.09e-5 against 1e-5 after 30 000 iterations, which the doubling solves in
+    19 306."""
     measured = LIPSCHITZ_GROWTH * (curvature / quadratic)
     doubled = LIPSCHITZ_GROWTH * L
     if not measured > doubled:
@@ -364,7 +369,7 @@ def apgd(factored, ptr, index, values, q, lower, row_start, mu, exact, gamma, li
             curvature, quadratic, uphill = step_products(candidate, y, g_c, g_y, gamma)
             if upper_model_holds(curvature, quadratic, L):
                 break
-            L = grown_lipschitz(curvature, quadratic, L)
+            L *= LIPSCHITZ_GROWTH
         theta_new, momentum = momentum_of(theta)
         # gradient restart: the step went uphill along the gradient at y
         restart = uphill > 0.0
