@@ -595,3 +595,37 @@ def test_a_failed_step_sets_the_lipschitz_estimate_from_the_curvature_it_measure
     assert grown_lipschitz(1e6, 1.0, L) == 16.0 * L
     assert grown_lipschitz(np.nan, 1.0, L) == 2.0 * L
     assert grown_lipschitz(np.inf, 1.0, L) == 16.0 * L
+
+
+def test_the_three_row_cone_projection_gives_the_block_projections_values():
+    """project() takes blocks that all have three rows in a loop of its own: the values of
+    the per-block projection (_project_block) for points inside, on and below the cone,
+    frictionless contacts among them, and the general loop where a block has other rows."""
+    from granular.qp._dual_kernels import _project_block, project
+    rng = np.random.default_rng(7)
+    contacts = 600
+    z = rng.normal(size=3 * contacts) * np.tile([1.0, 0.4, 0.4], contacts)
+    z[0::3] += 0.5          # normal rows mostly positive: many points inside, many not
+    z[0:3] = [1.0, 0.3, 0.4]                     # inside (|t| = 0.5 = mu n)
+    z[3:6] = [-1.0, 0.3, 0.4]                    # below
+    z[6:9] = [0.0, 0.0, 0.0]
+    z[9:12] = [-0.0, 0.0, -0.0]
+    mu = np.where(rng.random(contacts) < 0.2, 0.0, rng.uniform(0.1, 1.0, contacts))
+    mu[0] = 0.5
+    z[12:15] = [-1.0, 0.0, 0.0]                  # frictionless, pulling, no tangent
+    mu[4] = 0.0
+    row_start = np.arange(0, 3 * contacts + 1, 3)
+    fast = np.empty_like(z)
+    project(z, fast, row_start, mu, True)
+    expected = np.empty_like(z)
+    for c in range(contacts):
+        _project_block.py_func(z, expected, 3 * c, 3, mu[c])
+    assert np.array_equal(fast.view(np.int64), expected.view(np.int64))
+    assert np.array_equal(fast[0:3], z[0:3]) and np.array_equal(fast[3:6], np.zeros(3))
+    kinds = [np.all(fast[3 * c:3 * c + 3] == z[3 * c:3 * c + 3]) for c in range(contacts)]
+    assert 50 < sum(kinds) < contacts - 50          # some inside, some projected
+    mixed = np.concatenate([[0, 1], row_start[1:] + 1])      # one one-row block first
+    z_mixed = np.concatenate([[-0.5], z])
+    out = np.empty_like(z_mixed)
+    project(z_mixed, out, mixed, np.concatenate([[0.0], mu]), True)
+    assert out[0] == 0.0 and np.array_equal(out[1:], expected)
