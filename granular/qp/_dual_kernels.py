@@ -133,7 +133,7 @@ def _project_block(z, out, start, rows, mu):
             out[start + k] = z[start + k] * scale
 
 
-@njit(cache=True, error_model="numpy")    # numpy's: no zero test before each division
+@njit(cache=True)
 def project(z, out, row_start, mu, exact):
     """out = P_K(z): per row max(0, .) (polyhedral), per contact block the Coulomb cone.
     Where every block has three rows (the 3D exact cone's frictional contacts), a loop with
@@ -145,8 +145,7 @@ def project(z, out, row_start, mu, exact):
             out[i] = z[i] if z[i] > 0.0 else 0.0
         return
     contacts = row_start.shape[0] - 1
-    if z.shape[0] == 3 * contacts and row_start[contacts] == 3 * contacts and \
-            _blocks_of(row_start, 3):
+    if row_start[0] == 0 and _blocks_of(row_start, 3):
         for c in range(contacts):
             _project_block(z, out, 3 * c, 3, mu[c])
         return
