@@ -237,6 +237,10 @@ def _summary(out: Path, sim: Simulation, first_step: int, started: float) -> str
     unsolved = sum(not stats.solved for stats in sim.history)
     solved_text = "all solved" if unsolved == 0 else \
         f"{unsolved} not solved (their status is in log.jsonl)"
+    dropped = getattr(sim, "recoveries_dropped", 0)
+    if dropped:
+        solved_text += (f", {dropped} without their overlaps' recovery (no velocity met it; "
+                        f"log.jsonl says which)")
     resumed = f" (resumed at step {first_step})" if first_step else ""
     line = (f"{len(sim.history)} steps{resumed} to t = {sim.state.time:.4g} s, {solved_text}, "
             f"in {time.perf_counter() - started:.1f} s")

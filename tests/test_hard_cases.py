@@ -38,6 +38,7 @@ import yaml
 import granular
 from granular import Scene, Simulation, SimulationError, cli, driver
 from granular.config import load_config
+from granular.qp import solver_by_name
 from granular.scene.from_config import build_scene
 from granular.io.hdf5 import TrajectoryWriter, committed_frames, open_trajectory
 from granular.paper import PlanarSimulation, PlanarSystem, Plane, bar
@@ -568,6 +569,53 @@ def test_body_exactly_on_a_wall_stays_exactly():
     run_checked(sim, 100)
     np.testing.assert_allclose(state.position[:, 2], [0.05, 0.0],
                                atol=1e-12 + h * speed_error(sim, G * h))
+
+
+def jammed_column(dim, overlap_fraction, cone):
+    """Two equal bodies (r = 5 cm) in a channel exactly their width, walls with friction,
+    the top one overlapping the bottom one by overlap_fraction of r: no velocity separates
+    them (the top one cannot slide up the walls without the relaxed cone's lift away from
+    both), so the rows that ask for the overlap's recovery are infeasible."""
+    r = 0.05
+    scene = Scene(dim=dim)
+    scene.add_material("default", friction=0.5, density=1000.0)
+    low = [0.0] * (dim - 1)
+    scene.add_body(low + [r], r)
+    scene.add_body(low + [3 * r - overlap_fraction * r], r)
+    scene.add_box([-r] * (dim - 1) + [0.0], [r] * (dim - 1) + [1.0], open_top=True)
+    model, state = scene.build()
+    # auto: the dual solver, which cannot prove infeasibility, and Clarabel after it, which can
+    return Simulation(model, state, 0.01, cone=cone,
+                      solver=solver_by_name("auto", dim=dim, cone=cone, step_size=0.01),
+                      fallback_solver="auto")
+
+
+@pytest.mark.parametrize("dim, cone", [(2, "polyhedral"), (3, "exact")])
+def test_a_shallow_wedge_is_solved_without_its_recovery_and_a_deep_one_stops_the_run(dim, cone):
+    """A step whose rows the fallback proves infeasible is solved again without the overlaps'
+    recovery where the deepest overlap is shallow (2e-3 of a radius): solved, its status and a
+    warning say so, and the overlap is kept, neither pushed apart nor grown. At 0.2 of a
+    radius (past SHALLOW_OVERLAP) the scene itself is wrong and the run stops as before."""
+    sim = jammed_column(dim, 2e-3, cone)
+    before = sim.state.position.copy()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        stats = sim.step()
+    said = [str(w.message) for w in caught]
+    assert len(said) == 2 and "fallback clarabel: 'infeasible" in said[0], said
+    assert "solved without the recovery, the overlaps kept this step" in said[1], said
+    assert stats.solved and "overlaps' recovery dropped, infeasible with it" in stats.status
+    assert sim.recoveries_dropped == 1
+    # to the solve's accuracy over the step: h x tolerance x v_ref (3D's 1e-3 x g h) < 1e-6 m,
+    # where the recovery would have undone the 1e-4 m
+    gap = np.linalg.norm(sim.state.position[1] - sim.state.position[0]) - 0.1
+    assert gap == pytest.approx(-2e-3 * 0.05, abs=2e-6)
+    assert np.allclose(sim.state.position, before, atol=2e-6)
+    deep = jammed_column(dim, 0.2, cone)
+    with pytest.raises(SimulationError, match="cannot all hold.*body 0 with body 1.*20 % of"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            deep.step()
 
 
 def test_zero_size_and_too_narrow_boxes_are_clear_errors():

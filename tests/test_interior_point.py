@@ -152,7 +152,8 @@ def test_jammed_column_step_is_never_called_infeasible_below_the_tolerance():
     """Two disks in a channel exactly their width, the top one overlapping the bottom one
     by `overlap`: with wall friction no disk can move, so the rows ask for a separation
     speed overlap / h that no velocity gives. Below the tolerance (1e-6 x v_ref, v_ref =
-    g h ~ 0.1 m/s) that is no infeasibility; well above it, it is."""
+    g h ~ 0.1 m/s) that is no infeasibility; well above it, it is, and the stepper solves
+    the step again without the overlap's recovery (a shallow overlap: 2e-4 of a radius)."""
     h, r = 0.01, 0.05
 
     def first_step(overlap):
@@ -167,8 +168,9 @@ def test_jammed_column_step_is_never_called_infeasible_below_the_tolerance():
     for overlap, infeasible in ((1e-11, False), (1e-9, False), (1e-5, True)):
         sim = first_step(overlap)
         if infeasible:
-            with pytest.raises(SimulationError, match="cannot all hold"):
-                sim.step()
+            with pytest.warns(RuntimeWarning, match="solved without the recovery"):
+                stats = sim.step()
+            assert stats.solved and "recovery dropped, infeasible with it" in stats.status
         else:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")   # 1e-9 is 0.9 x the tolerance: may stall

@@ -13,6 +13,7 @@ from ..effects.coulomb import CoulombFixedPoint
 from ..model import SPEED_LIMIT
 from ..neighbor import CellList
 from ..qp import QPAssembler, OSQPSolver
+from ..qp import _kernels as qp_kernels
 from ..qp.assembly import sliding_facets
 from ..qp.solver import Solver, SolveStatus
 from . import _kernels
@@ -24,6 +25,15 @@ DEFAULT_EPSILON_FRACTION = 0.25
 # and the overlap (a fraction of eps) a left-out contact may end the step with before it does
 MAX_RECHECKS = 8
 RECHECK_OVERLAP = 1e-3
+# A step whose rows no velocity satisfies (the fallback proved it) with its deepest overlap at
+# most this fraction of the smaller radius there is solved again without the overlaps'
+# recovery (the -Phi/h > 0 of eq. 16 / 18 dropped: v = the box's motion then satisfies every
+# row, so it is solved); deeper, the scene itself is wrong (a body wedged between walls closer
+# than its diameter) and the run stops. A dense bed shaken with high friction (mu = 1) in a
+# box reaches such a step with overlaps of ~1-2 % of a radius: the relaxed cone lifts a
+# contact that slides along a wall by h mu |v_t|, so a bed packed wall to wall cannot rise
+# while its overlaps push it apart, at any fraction of their recovery (docs/effects.md).
+SHALLOW_OVERLAP = 0.1
 
 
 class SimulationError(RuntimeError):
@@ -120,6 +130,7 @@ class Simulation:
             if self.fallback_solver is not None:
                 self.fallback_solver = CoulombFixedPoint(self.fallback_solver)
         self.fallbacks = 0  # steps the fallback solver had to solve
+        self.recoveries_dropped = 0  # solves made again without the overlaps' recovery (_solve)
         self.cell_list = CellList(model.radius, model.dim)
         self.contact_finder = ContactFinder(model.dim, capacity=max(64, 4 * model.body_count))
         # the recheck follows the velocities, as the reach of adaptive_epsilon does
@@ -310,9 +321,13 @@ class Simulation:
         warm_impulse = self.assembler.warm_start(previous_index, row_start, impulse, normal,
                                                  qp.row_start, contacts.normal)
         t2 = time.perf_counter()
-        result = self._solve(qp, self.sqrt_mass * v, warm_impulse)
+
+        def solve(problem, warm_x, warm_impulse):
+            return self._solve(problem, warm_x, warm_impulse, contacts)
+
+        result = solve(qp, self.sqrt_mass * v, warm_impulse)
         for effect in self._hooks["after_solve"]:
-            result = effect.after_solve(ctx, qp, result, self._solve)
+            result = effect.after_solve(ctx, qp, result, solve)
         seconds["assembly"] += t2 - t1
         seconds["solve"] += time.perf_counter() - t2
         return qp, result
@@ -445,7 +460,56 @@ class Simulation:
             effect.bounds(ctx, qp, contacts, free_momentum / self.mass_diagonal)
         return qp
 
-    def _solve(self, qp, warm_x, warm_impulse):
+    def _solve(self, qp, warm_x, warm_impulse, contacts):
+        """_solve_once; where that proves the rows infeasible and the contacts' deepest overlap
+        is shallow (SHALLOW_OVERLAP), _solve_once again without the overlaps' recovery, which
+        the result's status and a warning say."""
+        result = self._solve_once(qp, warm_x, warm_impulse)
+        if result.status is not SolveStatus.INFEASIBLE:
+            return result
+        deepest, depth = self._deepest_overlap(contacts)
+        if depth > SHALLOW_OVERLAP:
+            return result
+        lower = qp.lower.copy()
+        cap = self.settings.max_recovery_speed
+        qp_kernels.drop_recovery(contacts.gap, self.step_size, np.inf if cap is None else cap,
+                               qp.row_start, getattr(qp, "cone", "polyhedral") == "exact",
+                               lower)
+        relaxed = replace(qp, lower=lower, same_pattern=True)
+        second = self._solve_once(relaxed, warm_x, warm_impulse)
+        where = (f"deepest: {self._contact_name(contacts, deepest)}, gap "
+                 f"{float(contacts.gap[deepest]):.3g} m, {100 * depth:.2g} % of its radius")
+        warnings.warn(f"step {self.step_count} (t={self.state.time:.6g} s): no velocity undoes "
+                      f"the overlaps at the speed their recovery asks ({where}); solved without "
+                      f"the recovery, the overlaps kept this step: {second.message!r}",
+                      RuntimeWarning, stacklevel=3)
+        self.recoveries_dropped += 1
+        second.detail = "; ".join(filter(None, [
+            f"overlaps' recovery dropped, infeasible with it ({where}; {result.message})",
+            second.detail]))
+        second.iterations += result.iterations
+        return second
+
+    def _deepest_overlap(self, contacts) -> tuple[int, float]:
+        """The contact of the deepest overlap and its depth over the smaller radius of the
+        pair (a wall's: the body's), 0 where nothing overlaps."""
+        if contacts.count == 0:
+            return 0, 0.0
+        radius = self.model.radius
+        b = contacts.body_b
+        smaller = np.where(b >= 0, np.minimum(radius[contacts.body_a], radius[np.maximum(b, 0)]),
+                           radius[contacts.body_a])
+        depth = np.maximum(-contacts.gap, 0.0) / np.maximum(smaller, 1e-300)
+        deepest = int(np.argmax(depth))
+        return deepest, float(depth[deepest])
+
+    @staticmethod
+    def _contact_name(contacts, c) -> str:
+        other = (f"body {int(contacts.body_b[c])}" if contacts.body_b[c] >= 0
+                 else f"wall {int(contacts.wall[c])}")
+        return f"body {int(contacts.body_a[c])} with {other}"
+
+    def _solve_once(self, qp, warm_x, warm_impulse):
         """The solver, then (a step it leaves unsolved) the fallback solver, which must say so."""
         result = self.solver.solve(qp, warm_x, warm_impulse)
         if result.solved or self.fallback_solver is None:
@@ -475,16 +539,15 @@ class Simulation:
         message = (f"step {self.step_count} (t={self.state.time:.6g} s): QP not solved "
                    f"(status {result.message!r}, {result.iterations} iterations)")
         if result.status is SolveStatus.INFEASIBLE:
-            # no velocity satisfies the rows (a body wedged between walls closer than its
+            # no velocity satisfies the rows, even without the recovery of overlaps too deep
+            # to drop (SHALLOW_OVERLAP: a body wedged between walls closer than its
             # diameter): the iterate means nothing, so never go on with it
-            deepest = int(np.argmin(contacts.gap))
+            deepest, depth = self._deepest_overlap(contacts)
             raise SimulationError(
                 f"{message}: the contact rows cannot all hold, e.g. a body wedged between "
-                f"walls closer than its diameter; deepest contact: body "
-                f"{int(contacts.body_a[deepest])} with "
-                + (f"body {int(contacts.body_b[deepest])}" if contacts.body_b[deepest] >= 0
-                   else f"wall {int(contacts.wall[deepest])}")
-                + f", gap {float(contacts.gap[deepest]):.3g} m")
+                f"walls closer than its diameter; deepest contact: "
+                f"{self._contact_name(contacts, deepest)}, gap "
+                f"{float(contacts.gap[deepest]):.3g} m ({100 * depth:.2g} % of its radius)")
         if self.settings.on_unsolved == "raise":
             raise SimulationError(message)
         warnings.warn(message, RuntimeWarning, stacklevel=3)
