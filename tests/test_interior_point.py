@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 import pytest
 
-from granular import Scene, Simulation, SimulationError
+from granular import Scene, Simulation
 from granular.qp import (ClarabelSolver, ContactQP, DualSolver, InteriorPointSolver,
                          SolveStatus, contact_residuals, solver_by_name)
 import scenes
