@@ -7,7 +7,7 @@ import numpy as np
 from granular.integrate.settings import StepSettings
 from granular.parallel.stepper import DistributedSimulation
 from granular.qp.dual_solver import DualSettings
-from scenes import drifting_pile
+from scenes import drifting_pile, jammed_column
 
 STEPS, STEP_SIZE, TOLERANCE = 12, 2e-3, 1e-9
 # 'fallback': a dual solve this short misses the tolerance, so every step with contacts is
@@ -65,5 +65,26 @@ def main(out: str, mode: str) -> None:
         np.savez(out, **saved)
 
 
+def wedge(out: str) -> None:
+    """The 2D jammed column (tests/scenes.py) overlapping by 2e-3 of a radius, over the ranks
+    with the Clarabel fallback: its first step's rows are infeasible, so it is solved again
+    without the overlap's recovery; rank 0 saves the step's status and the positions."""
+    from mpi4py import MPI
+    comm = MPI.COMM_WORLD
+    model, state = jammed_column(2, 2e-3)
+    sim = DistributedSimulation(comm, model, state,
+                                StepSettings(step_size=0.01, fallback_solver="auto"),
+                                DualSettings(tolerance=1e-5, max_iterations=500, retry_factor=1))
+    before = sim.gather_state()        # rank 0's; None on the others
+    stats = sim.step()
+    after = sim.gather_state()
+    if comm.rank == 0:
+        np.savez(out, before=before.position, after=after.position, status=stats.status,
+                 solved=stats.solved, dropped=sim.recoveries_dropped)
+
+
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2])
+    if sys.argv[2] == "wedge":
+        wedge(sys.argv[1])
+    else:
+        main(sys.argv[1], sys.argv[2])

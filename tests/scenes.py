@@ -92,3 +92,17 @@ def drifting_pile(dim: int, per_row: int = 3, r: float = 0.009, drift: float = 2
     upper[-1] = 1.0
     scene.add_box(np.zeros(dim), upper, open_top=True)
     return scene.build()
+
+
+def jammed_column(dim: int, overlap_fraction: float, r: float = 0.05):
+    """(model, state): two equal bodies in a channel exactly their width, walls with
+    friction, the top one overlapping the bottom one by overlap_fraction of r: no velocity
+    separates them (the top one cannot slide up the walls without the relaxed cone's lift
+    away from both), so rows that ask for the overlap's recovery are infeasible."""
+    scene = Scene(dim=dim)
+    scene.add_material("default", friction=0.5, density=1000.0)
+    low = [0.0] * (dim - 1)
+    scene.add_body(low + [r], r)
+    scene.add_body(low + [3 * r - overlap_fraction * r], r)
+    scene.add_box([-r] * (dim - 1) + [0.0], [r] * (dim - 1) + [1.0], open_top=True)
+    return scene.build()

@@ -38,12 +38,13 @@ import yaml
 import granular
 from granular import Scene, Simulation, SimulationError, cli, driver
 from granular.config import load_config
-from granular.qp import solver_by_name
 from granular.scene.from_config import build_scene
 from granular.io.hdf5 import TrajectoryWriter, committed_frames, open_trajectory
 from granular.paper import PlanarSimulation, PlanarSystem, Plane, bar
-from granular.qp import QPAssembler
+from granular.qp import QPAssembler, solver_by_name
 from granular.qp.osqp_solver import OSQPSettings, OSQPSolver
+
+import scenes
 
 pytestmark = pytest.mark.hard
 
@@ -572,19 +573,9 @@ def test_body_exactly_on_a_wall_stays_exactly():
 
 
 def jammed_column(dim, overlap_fraction, cone):
-    """Two equal bodies (r = 5 cm) in a channel exactly their width, walls with friction,
-    the top one overlapping the bottom one by overlap_fraction of r: no velocity separates
-    them (the top one cannot slide up the walls without the relaxed cone's lift away from
-    both), so the rows that ask for the overlap's recovery are infeasible."""
-    r = 0.05
-    scene = Scene(dim=dim)
-    scene.add_material("default", friction=0.5, density=1000.0)
-    low = [0.0] * (dim - 1)
-    scene.add_body(low + [r], r)
-    scene.add_body(low + [3 * r - overlap_fraction * r], r)
-    scene.add_box([-r] * (dim - 1) + [0.0], [r] * (dim - 1) + [1.0], open_top=True)
-    model, state = scene.build()
-    # auto: the dual solver, which cannot prove infeasibility, and Clarabel after it, which can
+    """scenes.jammed_column on the dual solver (`auto`), which cannot prove infeasibility,
+    and Clarabel after it, which can."""
+    model, state = scenes.jammed_column(dim, overlap_fraction)
     return Simulation(model, state, 0.01, cone=cone,
                       solver=solver_by_name("auto", dim=dim, cone=cone, step_size=0.01),
                       fallback_solver="auto")

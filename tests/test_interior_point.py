@@ -157,12 +157,7 @@ def test_jammed_column_step_is_never_called_infeasible_below_the_tolerance():
     h, r = 0.01, 0.05
 
     def first_step(overlap):
-        scene = Scene(dim=2)
-        scene.add_material("default", friction=0.5, density=1000.0)
-        scene.add_body([0.0, r], r)
-        scene.add_body([0.0, 3 * r - overlap], r)
-        scene.add_box([-r, 0.0], [r, 1.0], open_top=True)
-        model, state = scene.build()
+        model, state = scenes.jammed_column(2, overlap / r, r)
         return Simulation(model, state, h, solver=InteriorPointSolver())
 
     for overlap, infeasible in ((1e-11, False), (1e-9, False), (1e-5, True)):

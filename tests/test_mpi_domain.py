@@ -106,6 +106,19 @@ def test_unsolved_distributed_steps_fall_back(tmp_path):
     np.testing.assert_allclose(got["2d_velocity"], state.velocity, rtol=0, atol=1e-5)
 
 
+def test_a_shallow_wedge_over_ranks_is_solved_without_its_recovery(tmp_path):
+    """As on one rank (test_hard_cases): the step the gathered fallback proves infeasible is
+    solved again without the overlaps' recovery, the overlap kept, and the status says so."""
+    out = tmp_path / "result.npz"
+    result = mpiexec(2, str(HERE / "mpi_pile.py"), str(out), "wedge")
+    assert result.returncode == 0, result.stderr[-3000:]
+    got = np.load(out)
+    assert bool(got["solved"]) and int(got["dropped"]) == 1
+    assert "overlaps' recovery dropped, infeasible with it" in str(got["status"])
+    assert "solved without the recovery, the overlaps kept" in result.stderr
+    np.testing.assert_allclose(got["after"], got["before"], rtol=0, atol=1e-7)
+
+
 def test_grid_cuts_the_least_area():
     assert choose_grid([4.0, 1.0], 4) == (4, 1)          # a wide 2D bed: cuts across x
     assert choose_grid([1.0, 1.0, 1.0], 8) == (2, 2, 2)

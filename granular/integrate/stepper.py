@@ -36,6 +36,44 @@ RECHECK_OVERLAP = 1e-3
 SHALLOW_OVERLAP = 0.1
 
 
+def deepest_overlap(contacts, radius, ids=None) -> tuple[float, str]:
+    """The deepest overlap of the contacts over the smaller radius of its pair (a wall
+    contact's: the body's; 0 where nothing overlaps) and the contact, named: its bodies
+    (ids: their global ids, else the indices) and gap."""
+    if contacts.count == 0:
+        return 0.0, "no contact"
+    b = contacts.body_b
+    smaller = np.where(b >= 0, np.minimum(radius[contacts.body_a], radius[np.maximum(b, 0)]),
+                       radius[contacts.body_a])
+    depth = np.maximum(-contacts.gap, 0.0) / np.maximum(smaller, 1e-300)
+    c = int(np.argmax(depth))
+    ids = np.arange(radius.shape[0]) if ids is None else ids
+    other = f"body {int(ids[b[c]])}" if b[c] >= 0 else f"wall {int(contacts.wall[c])}"
+    return float(depth[c]), (f"body {int(ids[contacts.body_a[c]])} with {other}, gap "
+                             f"{float(contacts.gap[c]):.3g} m, {100 * depth[c]:.2g} % of its "
+                             f"radius")
+
+
+def recovery_dropped(qp, contacts, step_size, max_recovery_speed):
+    """qp without its overlaps' recovery (qp/_kernels.drop_recovery), the same pattern."""
+    lower = qp.lower.copy()
+    qp_kernels.drop_recovery(contacts.gap, step_size,
+                             np.inf if max_recovery_speed is None else max_recovery_speed,
+                             qp.row_start, getattr(qp, "cone", "polyhedral") == "exact", lower)
+    return replace(qp, lower=lower, same_pattern=True)
+
+
+def dropped_note(where: str, infeasible, relaxed) -> tuple[str, str]:
+    """The warning's text and the status detail of a step solved without the recovery."""
+    warning = (f"no velocity undoes the overlaps at the speed their recovery asks (deepest: "
+               f"{where}); solved without the recovery, the overlaps kept this step: "
+               f"{relaxed.message!r}")
+    detail = "; ".join(filter(None, [
+        f"overlaps' recovery dropped, infeasible with it (deepest: {where}; "
+        f"{infeasible.message})", relaxed.detail]))
+    return warning, detail
+
+
 class SimulationError(RuntimeError):
     """A step could not be completed (unsolved QP under on_unsolved='raise', NaN state)."""
 
@@ -467,47 +505,18 @@ class Simulation:
         result = self._solve_once(qp, warm_x, warm_impulse)
         if result.status is not SolveStatus.INFEASIBLE:
             return result
-        deepest, depth = self._deepest_overlap(contacts)
+        depth, where = deepest_overlap(contacts, self.model.radius)
         if depth > SHALLOW_OVERLAP:
             return result
-        lower = qp.lower.copy()
-        cap = self.settings.max_recovery_speed
-        qp_kernels.drop_recovery(contacts.gap, self.step_size, np.inf if cap is None else cap,
-                               qp.row_start, getattr(qp, "cone", "polyhedral") == "exact",
-                               lower)
-        relaxed = replace(qp, lower=lower, same_pattern=True)
-        second = self._solve_once(relaxed, warm_x, warm_impulse)
-        where = (f"deepest: {self._contact_name(contacts, deepest)}, gap "
-                 f"{float(contacts.gap[deepest]):.3g} m, {100 * depth:.2g} % of its radius")
-        warnings.warn(f"step {self.step_count} (t={self.state.time:.6g} s): no velocity undoes "
-                      f"the overlaps at the speed their recovery asks ({where}); solved without "
-                      f"the recovery, the overlaps kept this step: {second.message!r}",
+        relaxed = self._solve_once(recovery_dropped(qp, contacts, self.step_size,
+                                                    self.settings.max_recovery_speed),
+                                   warm_x, warm_impulse)
+        warning, relaxed.detail = dropped_note(where, result, relaxed)
+        warnings.warn(f"step {self.step_count} (t={self.state.time:.6g} s): {warning}",
                       RuntimeWarning, stacklevel=3)
         self.recoveries_dropped += 1
-        second.detail = "; ".join(filter(None, [
-            f"overlaps' recovery dropped, infeasible with it ({where}; {result.message})",
-            second.detail]))
-        second.iterations += result.iterations
-        return second
-
-    def _deepest_overlap(self, contacts) -> tuple[int, float]:
-        """The contact of the deepest overlap and its depth over the smaller radius of the
-        pair (a wall's: the body's), 0 where nothing overlaps."""
-        if contacts.count == 0:
-            return 0, 0.0
-        radius = self.model.radius
-        b = contacts.body_b
-        smaller = np.where(b >= 0, np.minimum(radius[contacts.body_a], radius[np.maximum(b, 0)]),
-                           radius[contacts.body_a])
-        depth = np.maximum(-contacts.gap, 0.0) / np.maximum(smaller, 1e-300)
-        deepest = int(np.argmax(depth))
-        return deepest, float(depth[deepest])
-
-    @staticmethod
-    def _contact_name(contacts, c) -> str:
-        other = (f"body {int(contacts.body_b[c])}" if contacts.body_b[c] >= 0
-                 else f"wall {int(contacts.wall[c])}")
-        return f"body {int(contacts.body_a[c])} with {other}"
+        relaxed.iterations += result.iterations
+        return relaxed
 
     def _solve_once(self, qp, warm_x, warm_impulse):
         """The solver, then (a step it leaves unsolved) the fallback solver, which must say so."""
@@ -542,12 +551,10 @@ class Simulation:
             # no velocity satisfies the rows, even without the recovery of overlaps too deep
             # to drop (SHALLOW_OVERLAP: a body wedged between walls closer than its
             # diameter): the iterate means nothing, so never go on with it
-            deepest, depth = self._deepest_overlap(contacts)
             raise SimulationError(
                 f"{message}: the contact rows cannot all hold, e.g. a body wedged between "
                 f"walls closer than its diameter; deepest contact: "
-                f"{self._contact_name(contacts, deepest)}, gap "
-                f"{float(contacts.gap[deepest]):.3g} m ({100 * depth:.2g} % of its radius)")
+                f"{deepest_overlap(contacts, self.model.radius)[1]}")
         if self.settings.on_unsolved == "raise":
             raise SimulationError(message)
         warnings.warn(message, RuntimeWarning, stacklevel=3)

@@ -36,7 +36,8 @@ from ..contact import ContactFinder, match_previous
 from ..contact.contacts import ContactSet
 from ..effects import StepContext, effects_for
 from ..integrate import _kernels as integrate_kernels
-from ..integrate.stepper import (Simulation, SimulationError, StepStats, speeds,
+from ..integrate.stepper import (SHALLOW_OVERLAP, Simulation, SimulationError, StepStats,
+                                 deepest_overlap, dropped_note, recovery_dropped, speeds,
                                  warm_start_data)
 from ..model import Model
 from ..neighbor import CellList
@@ -105,6 +106,7 @@ class DistributedSimulation:
             from ..qp import ClarabelSolver
             self.fallback_solver = ClarabelSolver()
         self.fallbacks = 0      # steps the fallback solver had to solve
+        self.recoveries_dropped = 0     # solves made again without the overlaps' recovery
         self.contact_finder = ContactFinder(model.dim, capacity=max(64, 4 * model.body_count
                                                                     // self.size))
         self._gravity_magnitude = float(np.linalg.norm(model.gravity))
@@ -280,16 +282,41 @@ class DistributedSimulation:
         rows_per_contact = np.diff(qp.row_start)
         row_seed = np.repeat(contacts.key, rows_per_contact) + (
             np.arange(qp.n_rows) - np.repeat(qp.row_start[:-1], rows_per_contact))
-        result = self.solver.solve(qp, warm, halo, owned_dofs, row_seed)
-        if not result.solved and result.status is not SolveStatus.FAILED and \
-                self.fallback_solver is not None:
-            result = self._gathered_fallback(qp, gid, owned, warm, result)
+        def solve(problem):
+            """The distributed solve, then (unsolved) the gathered fallback."""
+            result = self.solver.solve(problem, warm, halo, owned_dofs, row_seed)
+            if not result.solved and result.status is not SolveStatus.FAILED and \
+                    self.fallback_solver is not None:
+                result = self._gathered_fallback(problem, gid, owned, warm, result)
+            return result
+
+        result = solve(qp)
+        if result.status is SolveStatus.INFEASIBLE:     # as on one rank (Simulation._solve)
+            depth, where = max(self.comm.allgather(deepest_overlap(contacts, model.radius,
+                                                                   gid)))
+            if depth <= SHALLOW_OVERLAP:
+                relaxed = solve(recovery_dropped(qp, contacts, h,
+                                                 self.settings.max_recovery_speed))
+                warning, relaxed.detail = dropped_note(where, result, relaxed)
+                if self.rank == 0:
+                    warnings.warn(f"step {self.step_count} (t={self.time:.6g} s): {warning}",
+                                  RuntimeWarning, stacklevel=2)
+                self.recoveries_dropped += 1
+                relaxed.iterations += result.iterations
+                result = relaxed
         if result.status is SolveStatus.FAILED:     # the solver's verdict is global
             raise SimulationError(f"step {self.step_count}: non-finite velocity (solver "
                                   f"status {result.message!r})")
         if not result.solved:
             message = (f"step {self.step_count} (t={self.time:.6g} s): QP not solved (status "
                        f"{result.message!r}, {result.iterations} iterations)")
+            if result.status is SolveStatus.INFEASIBLE:
+                # as on one rank: the iterate of rows no velocity satisfies means nothing
+                where = max(self.comm.allgather(deepest_overlap(contacts, model.radius,
+                                                                gid)))[1]
+                raise SimulationError(f"{message}: the contact rows cannot all hold, e.g. a "
+                                      f"body wedged between walls closer than its diameter; "
+                                      f"deepest contact: {where}")
             if self.settings.on_unsolved == "raise":
                 raise SimulationError(message)
             if self.rank == 0:
