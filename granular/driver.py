@@ -31,6 +31,7 @@ from .io.hdf5 import TrajectoryWriter, committed_frames, frame_arrays, open_traj
 from .io.trajectory_parts import PARTS_DIRECTORY as TRAJECTORY_PARTS
 from .io.trajectory_parts import RankedTrajectoryWriter, is_ranked_file
 from .io.step_log import StepLog
+from .observables import has_intruder
 from .parallel.run import world
 from .qp import check_threads, solver_by_name
 from .scene.from_config import build_scene
@@ -208,12 +209,6 @@ def progress_bar(total: int, initial: int = 0, quiet: bool = False, unit: str = 
 
     return Bar(total=total, initial=initial, unit=unit, desc=desc, file=sys.stderr,
                disable=True if quiet else None, dynamic_ncols=True, mininterval=0.25)
-
-
-def has_intruder(radius: np.ndarray) -> bool:
-    """One body distinctly larger than the rest (1.5x the next radius): a Brazil-nut scene."""
-    radii = np.sort(radius)
-    return radii.size >= 3 and radii[-1] >= 1.5 * radii[-2]
 
 
 def intruder_headline(trajectory) -> str:

@@ -5,7 +5,7 @@ upward-facing wall (inward normal with vertical component > 0.5) at each frame, 
 when there is none. A body's height is its centre's height.
 
 - intruder_height: the intruder's centre height per frame; the intruder is the largest body
-  unless given.
+  unless given (has_intruder: whether a run has one, one body 1.5x the next radius).
 - bed_height: a quantile (default 0.9) of the other bodies' centre heights per frame.
 - surface_height: the bed's surface layer per frame, the mean of centre + radius over the
   highest `fraction` (default 5 %, at least one) of the other bodies' centres.
@@ -48,6 +48,26 @@ def floor_height(trajectory: Trajectory) -> np.ndarray:
 def heights(trajectory: Trajectory) -> np.ndarray:
     """(F, N) centre height of every body above the floor."""
     return trajectory.position[:, :, -1] - floor_height(trajectory)[:, None]
+
+
+# a Brazil-nut scene's intruder: its radius at least this times the next largest one
+INTRUDER_RATIO = 1.5
+
+
+def has_intruder(radius: np.ndarray) -> bool:
+    """One body distinctly larger than the rest (INTRUDER_RATIO x the next radius, among at
+    least three): a Brazil-nut scene. The largest of a continuous size distribution (radii
+    2-4 mm) is not one."""
+    radii = np.sort(radius)
+    return radii.size >= 3 and radii[-1] >= INTRUDER_RATIO * radii[-2]
+
+
+def intruder_or_none(trajectory: Trajectory, intruder: int | None = None) -> int | None:
+    """The intruder's index, given or (has_intruder) the largest body; None where the run
+    has none, so that a picture or a table of it names no intruder."""
+    if intruder is not None or has_intruder(trajectory.radius):
+        return intruder_index(trajectory, intruder)
+    return None
 
 
 def intruder_index(trajectory: Trajectory, intruder: int | None = None) -> int:

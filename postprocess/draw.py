@@ -3,7 +3,8 @@
 A 2D run is drawn as it is (x right, y up). A 3D run is seen from the front (-y looking
 along +y, x right, z up) as a cut-away: only the bodies behind the intruder's centre plane
 (y >= y of the intruder) and the intruder itself, so the intruder is never hidden inside the
-bed. Small bodies are blue, bodies of the large size class orange, the intruder red. Heights
+bed (a run without one, observables.has_intruder: behind the bodies' median y). Small bodies
+are blue, bodies of the large size class orange, the intruder red. Heights
 are drawn above the floor (the box is held still, the bed moves in it) unless
 follow_floor=False.
 """
@@ -14,7 +15,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from granular.observables import floor_height, intruder_index, size_classes
+from granular.observables import floor_height, intruder_or_none, size_classes
 from .trajectory import Trajectory
 
 SMALL_COLOR = "#3b75af"
@@ -42,10 +43,11 @@ class SceneBuilder:
         from granular.io.vtk import WallSurfaces, pad3
 
         self.trajectory = trajectory
-        self.intruder = intruder_index(trajectory, intruder)
+        self.intruder = intruder_or_none(trajectory, intruder)
         self.large = size_classes(trajectory.radius)
         self.kind = np.where(self.large, 1, 0)
-        self.kind[self.intruder] = 2
+        if self.intruder is not None:
+            self.kind[self.intruder] = 2
         self.floor = floor_height(trajectory) if follow_floor else \
             np.zeros(trajectory.frame_count)
         self.cutaway = cutaway and trajectory.dim == 3
@@ -68,7 +70,9 @@ class SceneBuilder:
         shift[-1] = self.floor[k]
         position = t.position[k] - shift
         shown = np.ones(t.body_count, bool)
-        if self.cutaway:
+        if self.cutaway and self.intruder is None:
+            shown = position[:, 1] >= np.median(position[:, 1])
+        elif self.cutaway:
             shown = position[:, 1] >= position[self.intruder, 1]
             shown[self.intruder] = True
         if self.surfaces is not None:

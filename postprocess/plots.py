@@ -28,29 +28,30 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def _draw_intruder(ax, trajectory: Trajectory) -> float:
-    """The intruder's top and the bed's surface layer on `ax` (means over a shake where the
-    box shakes: the curves the rise time is read from, observables.rise_time); returns the
-    rise time."""
-    nut = obs.intruder_index(trajectory)
+def _draw_heights(ax, trajectory: Trajectory) -> float:
+    """The intruder's top (where the run has one, observables.intruder_or_none) and the bed's
+    surface layer on `ax` (means over a shake where the box shakes: the curves the rise time
+    is read from, observables.rise_time); returns the rise time (NaN without an intruder)."""
+    nut = obs.intruder_or_none(trajectory)
     t = trajectory.time
-    top = obs.intruder_height(trajectory, nut) + trajectory.radius[nut]
     surface = obs.surface_height(trajectory, exclude=nut)
     period = obs.shake_period(trajectory)
-    label_intruder = f"intruder (body {nut}, r = {trajectory.radius[nut]:.3g} m) top"
-    label_bed = (f"bed surface (highest {obs.SURFACE_FRACTION:.0%} of the other centres "
-                 "+ their radius)")
-    if period is not None and obs.running_mean(surface, t, period) is not surface:
-        ax.plot(t, top, color="tab:red", alpha=0.25, linewidth=0.8)
-        ax.plot(t, surface, color="tab:blue", alpha=0.25, linewidth=0.8)
-        ax.plot(t, obs.running_mean(top, t, period), color="tab:red", linewidth=2,
-                label=label_intruder + f", mean over a shake ({period:.3g} s)")
-        ax.plot(t, obs.running_mean(surface, t, period), color="tab:blue", linewidth=2,
-                label=label_bed + ", same mean")
-    else:
-        ax.plot(t, top, color="tab:red", label=label_intruder)
-        ax.plot(t, surface, color="tab:blue", alpha=0.7, label=label_bed)
-    rise = obs.rise_time(trajectory, nut)
+    others = "other " if nut is not None else ""
+    curves = [(surface, "tab:blue", f"bed surface (highest {obs.SURFACE_FRACTION:.0%} of the "
+                                    f"{others}centres + their radius)")]
+    if nut is not None:
+        top = obs.intruder_height(trajectory, nut) + trajectory.radius[nut]
+        curves.insert(0, (top, "tab:red", f"intruder (body {nut}, r = "
+                                          f"{trajectory.radius[nut]:.3g} m) top"))
+    smoothed = period is not None and obs.running_mean(surface, t, period) is not surface
+    for values, color, label in curves:
+        if smoothed:
+            ax.plot(t, values, color=color, alpha=0.25, linewidth=0.8)
+            ax.plot(t, obs.running_mean(values, t, period), color=color, linewidth=2,
+                    label=label + f", mean over a shake ({period:.3g} s)")
+        else:
+            ax.plot(t, values, color=color, label=label)
+    rise = obs.rise_time(trajectory, nut) if nut is not None else float("nan")
     if np.isfinite(rise):
         ax.axvline(rise, color="k", linestyle="--", linewidth=1,
                    label=f"rise time {rise:.3g} s")
@@ -61,10 +62,13 @@ def _draw_intruder(ax, trajectory: Trajectory) -> float:
     return rise
 
 
-def plot_intruder(trajectory: Trajectory, path: Path) -> Path:
+def plot_intruder(trajectory: Trajectory, path: Path) -> Path | None:
+    """The intruder's height (None: the run has no intruder)."""
+    if obs.intruder_or_none(trajectory) is None:
+        return None
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.8))
-    rise = _draw_intruder(ax, trajectory)
+    rise = _draw_heights(ax, trajectory)
     ax.set_title("Intruder height" + ("" if np.isfinite(rise) else " (it has not surfaced)"))
     return _save(fig, path)
 
@@ -84,12 +88,12 @@ def plot_overview(trajectory: Trajectory, path: Path, count: int = 4,
         draw_matplotlib(fig.add_subplot(grid[0, i]), scene, trajectory.dim, low, high,
                         f"t = {scene.time:.4g} s")
     ax = fig.add_subplot(grid[1, :])
-    rise = _draw_intruder(ax, trajectory)
+    rise = _draw_heights(ax, trajectory)
     n = trajectory.body_count
+    intruder = "" if builder.intruder is None else "; intruder in red" + (
+        f", surfaced at t = {rise:.3g} s" if np.isfinite(rise) else ", not surfaced yet")
     fig.suptitle(f"{n} {'disks' if trajectory.dim == 2 else 'spheres'}, h = "
-                 f"{trajectory.step_size:g} s; intruder in red"
-                 + (f", surfaced at t = {rise:.3g} s" if np.isfinite(rise) else
-                    ", not surfaced yet"), fontsize=11)
+                 f"{trajectory.step_size:g} s{intruder}", fontsize=11)
     return _save(fig, path)
 
 
@@ -150,8 +154,11 @@ def plot_snapshots(trajectory: Trajectory, path: Path, count: int = 4,
     for ax, k in zip(axes[0], frames):
         scene = builder.frame(int(k))
         draw_matplotlib(ax, scene, trajectory.dim, low, high, f"t = {scene.time:.4g} s")
-    title = "intruder in red" + (", cut-away at the intruder's centre plane"
-                                 if trajectory.dim == 3 else "")
+    if builder.intruder is None:
+        title = "cut-away at the bodies' median depth" if trajectory.dim == 3 else ""
+    else:
+        title = "intruder in red" + (", cut-away at the intruder's centre plane"
+                                     if trajectory.dim == 3 else "")
     fig.suptitle(title, fontsize=10)
     return _save(fig, path)
 
@@ -178,7 +185,8 @@ def plot_steps(trajectory: Trajectory, path: Path) -> Path | None:
 
 def plot_summary(run_dir, out_dir=None, quantile: float = 0.9) -> list[Path]:
     """Write the plots of a run into `out_dir` (default run_dir/plots) and return their paths:
-    overview (snapshots over the intruder's height), intruder_height, segregation
+    overview (snapshots over the intruder's and the bed's heights), intruder_height (a run
+    with an intruder), segregation
     (bidisperse beds), packing_fraction, kinetic_energy,
     snapshots, and steps (solver statistics, when trajectory.h5 has steps/)."""
     run_dir = Path(run_dir)
@@ -212,11 +220,10 @@ def plot_comparison(runs, out: Path, config: dict) -> list[Path]:
         if t.body_count == 1:
             s["ball_height"] = obs.heights(t)[:, 0]
         else:
-            nut = obs.intruder_index(t)
-            has_intruder = t.radius[nut] > 1.2 * np.median(t.radius)
-            if has_intruder:
+            nut = obs.intruder_or_none(t)
+            if nut is not None:
                 s["intruder_height"] = obs.intruder_height(t, nut)
-            s["bed_height"] = obs.bed_height(t, exclude=nut if has_intruder else None)
+            s["bed_height"] = obs.bed_height(t, exclude=nut)
             s["packing_fraction"] = obs.packing_fraction_series(t)
         series[code] = (t.time, s)
     labels = dict(kinetic_energy="kinetic energy [J]", ball_height="ball centre height [m]",

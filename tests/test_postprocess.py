@@ -199,6 +199,36 @@ def test_plot_cli_writes_pngs(rising_run, capsys):
     assert "wrote" in capsys.readouterr().out
 
 
+def test_an_intruder_is_one_body_distinctly_larger_than_the_rest(rng):
+    from granular.observables import has_intruder
+
+    bed = rng.uniform(0.002, 0.004, 2000)          # a continuous size distribution
+    assert not has_intruder(bed)
+    assert has_intruder(np.append(bed, 0.012))     # the Brazil nut's 3x intruder
+    assert not has_intruder(np.append(bed, [0.012, 0.012]))      # two of them: a class
+    assert not has_intruder(np.array([0.5, 1.5]))  # two bodies are no bed
+
+
+def test_a_run_without_an_intruder_draws_and_names_none(rising_run, capsys):
+    """The rising run's bed alone (equal disks) and a bed of sizes 0.4-0.6 (its largest is
+    not an intruder): plots without the intruder's curve or picture, no red body."""
+    from postprocess.draw import SceneBuilder
+
+    t = pp.load_trajectory(rising_run)
+    for name, radius in (("equal", np.full(t.body_count - 1, 0.5)),
+                         ("spread", np.linspace(0.4, 0.6, t.body_count - 1))):
+        point, normal, groups = box_walls(t.frame_count, 10.0, 2, pp.floor_height(t))
+        run = write_trajectory(rising_run.parent / name, t.time, t.position[:, :-1], radius,
+                               point, normal, groups)
+        bed = pp.load_trajectory(run)
+        builder = SceneBuilder(bed)
+        assert builder.intruder is None and not np.any(builder.kind == 2)
+        assert main(["plot", str(run)]) == 0
+        names = {p.name for p in (run / "plots").iterdir()}
+        assert "overview.png" in names and "intruder_height.png" not in names
+    assert "wrote" in capsys.readouterr().out
+
+
 def test_render_cli_pngs_and_gif(rising_run):
     from PIL import Image
 

@@ -35,7 +35,7 @@ def _observables():
         return float(pp.intruder_height(t)[-1])
 
     def final_bed_height(t):
-        return float(pp.bed_height(t, exclude=pp.intruder_index(t))[-1])
+        return float(pp.bed_height(t, exclude=pp.intruder_or_none(t))[-1])
 
     def final_kinetic_energy(t):
         translational, rotational = pp.kinetic_energy(t)

@@ -101,11 +101,9 @@ def summarize(path: Path, config: dict) -> dict:
         out["rebound ratio (first impact)"] = rebound_ratio(t)
         out["lowest centre height [m]"] = float(obs.heights(t)[:, 0].min())
     else:
-        radius = t.radius
-        nut = obs.intruder_index(t)
-        has_intruder = radius[nut] > 1.2 * np.median(radius)
-        bed = obs.bed_height(t, exclude=nut if has_intruder else None)
-        if has_intruder:
+        nut = obs.intruder_or_none(t)
+        bed = obs.bed_height(t, exclude=nut)
+        if nut is not None:
             height = obs.intruder_height(t, nut)
             out["intruder height, start [m]"] = float(height[0])
             out["intruder height, at settling [m]"] = float(height[k_settled])
@@ -113,7 +111,7 @@ def summarize(path: Path, config: dict) -> dict:
             out["intruder height, mean after settling [m]"] = float(height[after].mean())
             out["intruder rise time [s]"] = obs.rise_time(t, intruder=nut)
         out["bed height (90% of centres), mean after settling [m]"] = float(bed[after].mean())
-        surface = obs.surface_height(t, exclude=nut if has_intruder else None)
+        surface = obs.surface_height(t, exclude=nut)
         out[f"bed surface (highest {obs.SURFACE_FRACTION:.0%} of centres + r), mean after "
             "settling [m]"] = float(surface[after].mean())
         out["packing fraction after settling"] = obs.packing_fraction(t, k_settled)
