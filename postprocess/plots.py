@@ -195,14 +195,21 @@ def plot_summary(run_dir, out_dir=None, quantile: float = 0.9) -> list[Path]:
         (run_dir if run_dir.is_dir() else run_dir.parent) / "plots"
     out.mkdir(parents=True, exist_ok=True)
     builder = SceneBuilder(trajectory)       # the overview's and the snapshots' (its bounds)
-    written = [plot_overview(trajectory, out / "overview.png", builder=builder),
-               plot_intruder(trajectory, out / "intruder_height.png"),
-               plot_segregation(trajectory, out / "segregation.png"),
-               plot_packing(trajectory, out / "packing_fraction.png", quantile),
-               plot_energy(trajectory, out / "kinetic_energy.png"),
-               plot_snapshots(trajectory, out / "snapshots.png", builder=builder),
-               plot_steps(trajectory, out / "steps.png")]
-    return [p for p in written if p is not None]
+    plots = {"overview.png": lambda path: plot_overview(trajectory, path, builder=builder),
+             "intruder_height.png": lambda path: plot_intruder(trajectory, path),
+             "segregation.png": lambda path: plot_segregation(trajectory, path),
+             "packing_fraction.png": lambda path: plot_packing(trajectory, path, quantile),
+             "kinetic_energy.png": lambda path: plot_energy(trajectory, path),
+             "snapshots.png": lambda path: plot_snapshots(trajectory, path, builder=builder),
+             "steps.png": lambda path: plot_steps(trajectory, path)}
+    written = []
+    for name, plot in plots.items():
+        path = plot(out / name)
+        if path is not None:
+            written.append(path)
+        else:       # a plot this run has none of: an earlier one of the name is not its own
+            (out / name).unlink(missing_ok=True)
+    return written
 
 
 def plot_comparison(runs, out: Path, config: dict) -> list[Path]:

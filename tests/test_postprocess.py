@@ -211,7 +211,8 @@ def test_an_intruder_is_one_body_distinctly_larger_than_the_rest(rng):
 
 def test_a_run_without_an_intruder_draws_and_names_none(rising_run, capsys):
     """The rising run's bed alone (equal disks) and a bed of sizes 0.4-0.6 (its largest is
-    not an intruder): plots without the intruder's curve or picture, no red body."""
+    not an intruder): plots without the intruder's curve or picture (an earlier one of that
+    name removed), no red body."""
     from postprocess.draw import SceneBuilder
 
     t = pp.load_trajectory(rising_run)
@@ -223,6 +224,8 @@ def test_a_run_without_an_intruder_draws_and_names_none(rising_run, capsys):
         bed = pp.load_trajectory(run)
         builder = SceneBuilder(bed)
         assert builder.intruder is None and not np.any(builder.kind == 2)
+        (run / "plots").mkdir()
+        (run / "plots" / "intruder_height.png").write_bytes(b"a picture of an earlier run")
         assert main(["plot", str(run)]) == 0
         names = {p.name for p in (run / "plots").iterdir()}
         assert "overview.png" in names and "intruder_height.png" not in names
