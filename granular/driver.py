@@ -24,6 +24,7 @@ import numpy as np
 import yaml
 
 from .config import ConfigError, load_config
+from .effects.rolling import RollingResistance
 from .integrate import Simulation, SimulationError, StepSettings
 from .io.checkpoint import CHECKPOINT_NAME, read_checkpoint, write_checkpoint
 from .io.checkpoint import PARTS_DIRECTORY as CHECKPOINT_PARTS
@@ -61,7 +62,8 @@ def make_simulation(config: dict, model, state, comm=None) -> Simulation:
     solver = solver_by_name(solver_config["name"], solver_config["tolerance"],
                             solver_config["max_iterations"], dim=model.dim, cone=run["cone"],
                             threads=solver_config["threads"], step_size=run["step_size"],
-                            friction_tolerance=solver_config["friction_tolerance"])
+                            friction_tolerance=solver_config["friction_tolerance"],
+                            rolling=RollingResistance.wanted(model))
     return Simulation(model, state, solver=solver, settings=step_settings(run))
 
 

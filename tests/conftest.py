@@ -31,9 +31,11 @@ def hard_case_solver(request, monkeypatch):
     if name is None or request.node.get_closest_marker("hard") is None:
         return
     from granular import Simulation
+    from granular.effects.rolling import RollingResistance
     from granular.qp import solver_by_name
     solver_by_name(name, dim=3)     # an unknown name fails here, before any test runs
     monkeypatch.setattr(Simulation, "default_solver", staticmethod(
         lambda model, settings: solver_by_name(name, tolerance, dim=model.dim,
                                                cone=settings.cone,
-                                               step_size=settings.step_size)))
+                                               step_size=settings.step_size,
+                                               rolling=RollingResistance.wanted(model))))

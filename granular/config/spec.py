@@ -150,7 +150,8 @@ SOLVER = Section("solver", "The QP solver of eq. (16) (docs/solvers.md). Each so
                  "own tolerance, iteration limit and retry; null keeps the solver's own.", [
     Field("name", "choice", "auto: chosen by dimension and cone (the dual solver; on the 3D exact cone at "
           "its measured knee unless a tolerance is set: 3e-3 x min(1, (1/300 s) / run.step_size), "
-          "1e-3 at h = 10 ms, its friction rows at 3x that; qp/auto.py); gauss_seidel: "
+          "1e-3 at h = 10 ms, its friction rows at 3x that; Clarabel for 2D rolling "
+          "resistance, 2-4x faster there; qp/auto.py); gauss_seidel: "
           "projected Gauss-Seidel with exact local solves (eq. 16 or 18); dual: matrix-free "
           "accelerated projected gradient on the dual (eq. 16 or 18); osqp: OSQP on the "
           "polyhedral QP (eq. 16); clarabel: "

@@ -17,9 +17,10 @@ SOLVERS = {"osqp": (OSQPSolver, OSQPSettings), "dual": (DualSolver, DualSettings
 def solver_by_name(name: str, tolerance: float | None = None,
                    max_iterations: int | None = None, *, dim: int | None = None,
                    cone: str = "polyhedral", threads: int = 1, step_size: float | None = None,
-                   friction_tolerance: float | None = None):
+                   friction_tolerance: float | None = None, rolling: bool = False):
     """A step solver by its config name; None keeps that solver's default setting. "auto"
-    picks by the scene's dimension and cone (qp/auto.py), so it needs dim, and its 3D
+    picks by the scene's dimension, cone and whether it has rolling resistance (qp/auto.py),
+    so it needs dim, and its 3D
     exact-cone tolerances follow the step size h (None: the shaken-bed study's). threads: for
     a solver with threaded kernels (the dual solver's block form), how many;
     friction_tolerance: the dual solver's (DualSettings); others ignore both."""
@@ -28,7 +29,7 @@ def solver_by_name(name: str, tolerance: float | None = None,
             raise ValueError("solver 'auto' chooses by the scene: give dim")
         from .auto import auto_solver
         solver = auto_solver(dim, cone, tolerance, max_iterations, step_size,
-                             friction_tolerance)
+                             friction_tolerance, rolling)
     elif name not in SOLVERS:
         raise ValueError(f"unknown solver {name!r}; one of: auto, {', '.join(SOLVERS)}")
     else:

@@ -15,7 +15,15 @@ by side (docs/solvers.md, "Choosing a solver" and "What accuracy costs on the sh
   21 / 180 ms: the eight nearly parallel facet rows of a contact make its local solve
   iterative); since 2026-12-21 the 3D facets run on the block passes (the facet form,
   docs/solvers.md), 2.2-2.5x faster per solve than those CSC figures' path.
-* exact cone (eq. 18), 2D: the same (the 2D exact cone is the two-facet polyhedral one).
+* rolling resistance in 2D (its product-cone rows, four a contact: effects/rolling.py):
+  Clarabel at its own tolerance (1e-8). On a horizontally shaken 2D bed of 600 disks
+  (mu_r = 0.2 mm, with and without cohesion) APGD took a median of 2400-2600 iterations a
+  step, 134-158 ms, Clarabel 28-30 iterations, 61 ms (2.2-3.8x less solve over the run);
+  at 2400 disks 424 against 879 ms (docs/solvers.md, "Choosing a solver"). In 3D (8 facets
+  x 4 rolling rows, 32 a contact) APGD stays: Clarabel's factorization of a 500-sphere bed's
+  60 000 rows took ~30 s a step against APGD's 3.4-6.9 s.
+* exact cone (eq. 18), 2D: the same as the polyhedral cone (the 2D exact cone is the
+  two-facet polyhedral one).
 * exact cone, 3D: the dual solver at relative tolerance 3e-3 x min(1, h_study / h) unless the
   config sets one (h_study = 1/300 s, the shaken-bed study's step): the knee of that study,
   where packing fraction, intruder height and penetration are within what a user reads
@@ -53,9 +61,13 @@ TOLERANCE = 1e-5
 EXACT_3D_FRICTION_FACTOR = 3.0
 
 
-def auto_choice(dim: int, cone: str, step_size: float | None = None) -> tuple[str, float]:
+def auto_choice(dim: int, cone: str, step_size: float | None = None,
+                rolling: bool = False) -> tuple[str, float | None]:
     """The solver name `auto` stands for, and the tolerance it uses when the config gives
-    none; step_size None: the shaken-bed study's own."""
+    none (None: that solver's own); step_size None: the shaken-bed study's own; rolling: the
+    scene has rolling resistance (effects/rolling.py's rows)."""
+    if rolling and dim == 2:
+        return "clarabel", None
     if cone == "exact" and dim == 3:
         h = EXACT_3D_STEP if step_size is None else float(step_size)
         return "dual", EXACT_3D_TOLERANCE * min(1.0, EXACT_3D_STEP / h)
@@ -64,12 +76,12 @@ def auto_choice(dim: int, cone: str, step_size: float | None = None) -> tuple[st
 
 def auto_solver(dim: int, cone: str, tolerance: float | None = None,
                 max_iterations: int | None = None, step_size: float | None = None,
-                friction_tolerance: float | None = None):
+                friction_tolerance: float | None = None, rolling: bool = False):
     """The solver auto_choice names, at the given tolerance or its knee; on the 3D exact
     cone its friction rows at EXACT_3D_FRICTION_FACTOR x that unless friction_tolerance is
     given."""
     from . import solver_by_name
-    name, knee = auto_choice(dim, cone, step_size)
+    name, knee = auto_choice(dim, cone, step_size, rolling)
     tolerance = knee if tolerance is None else tolerance
     if friction_tolerance is None and cone == "exact" and dim == 3:
         friction_tolerance = EXACT_3D_FRICTION_FACTOR * tolerance
