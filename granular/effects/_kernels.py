@@ -7,6 +7,8 @@ body_b = -1), normal n from b to a, gap Phi; the lower bound of a row u of eq. (
 import numpy as np
 from numba import njit
 
+from ..qp._kernels import raise_normal_bound
+
 
 @njit(cache=True)
 def pair_values(body_a, body_b, wall, material, wall_material, table, out):
@@ -68,7 +70,7 @@ def impact_bounds(body_a, body_b, wall, gap, normal, mu, e, radius, v_free, wall
         impacting[c] = 1
         delta = -min(-gap[c] / h, max_recovery)
         raised[c] = delta
-        _raise(lower, row_start, c, exact, delta)
+        raise_normal_bound(lower, row_start, c, exact, delta)
     if count == 0:
         return 0
     # no recovery in the compression: its impulse is the impact's alone (the correction
@@ -77,17 +79,8 @@ def impact_bounds(body_a, body_b, wall, gap, normal, mu, e, radius, v_free, wall
         recovery = min(-gap[c] / h, max_recovery)
         if impacting[c] == 0 and recovery > 0.0:
             raised[c] = -recovery
-            _raise(lower, row_start, c, exact, -recovery)
+            raise_normal_bound(lower, row_start, c, exact, -recovery)
     return count
-
-
-@njit(cache=True, inline="always")
-def _raise(lower, row_start, c, exact, delta):
-    """Raise contact c's normal bound by delta: its normal row (exact cone), every row
-    (polyhedral, each carrying the normal once)."""
-    last = row_start[c] + 1 if exact else row_start[c + 1]
-    for r in range(row_start[c], last):
-        lower[r] += delta
 
 
 @njit(cache=True, inline="always")

@@ -282,6 +282,7 @@ class DistributedSimulation:
         rows_per_contact = np.diff(qp.row_start)
         row_seed = np.repeat(contacts.key, rows_per_contact) + (
             np.arange(qp.n_rows) - np.repeat(qp.row_start[:-1], rows_per_contact))
+
         def solve(problem):
             """The distributed solve, then (unsolved) the gathered fallback."""
             result = self.solver.solve(problem, warm, halo, owned_dofs, row_seed)

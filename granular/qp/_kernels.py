@@ -293,19 +293,25 @@ kernel that is not inlined makes the caller uncachable.
             lower[r] = bound
 
 
+@njit(cache=True, inline="always")
+def raise_normal_bound(lower, row_start, c, exact, delta):
+    """Raise contact c's normal bound by delta: the rows that carry its gap (_write_rows),
+    its normal row on the exact cone (eq. 18), every row on the polyhedral one (eq. 16, and
+    the rolling family: each row carries the normal once)."""
+    last = row_start[c] + 1 if exact else row_start[c + 1]
+    for r in range(row_start[c], last):
+        lower[r] += delta
+
+
 @njit(cache=True)
 def drop_recovery(gap, h, max_recovery, row_start, exact, lower):
-    """lower without the overlaps' recovery: the bound a row that carries the gap got from
-    an overlap, min(-Phi/h, max_recovery) > 0, taken off (_write_rows' bound; eq. 18: the
-    normal row, eq. 16 and the rolling family: every row of the contact), so that a body
-    moving with its walls satisfies every row (integrate/stepper.SHALLOW_OVERLAP)."""
+    """lower without the overlaps' recovery: the bound a contact's rows got from an overlap,
+    min(-Phi/h, max_recovery) > 0, taken off (raise_normal_bound), so that a body moving with
+    its walls satisfies every row (integrate/stepper.SHALLOW_OVERLAP)."""
     for c in range(gap.shape[0]):
         recovery = min(-gap[c] / h, max_recovery)
-        if recovery <= 0.0:
-            continue
-        last = row_start[c] + 1 if exact else row_start[c + 1]
-        for r in range(row_start[c], last):
-            lower[r] -= recovery
+        if recovery > 0.0:
+            raise_normal_bound(lower, row_start, c, exact, -recovery)
 
 
 # Each family's writer: the one writer compiled with its row kernel (a kernel per family, so a
