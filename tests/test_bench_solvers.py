@@ -56,6 +56,23 @@ def test_bed_study_converges_to_its_reference_and_reports_caps(tmp_path):
     assert (tmp_path / "bed_work_precision.png").stat().st_size > 10_000
 
 
+def test_bed_study_with_rolling_friction_runs_the_rolling_rows_and_names_its_files(tmp_path):
+    from granular.bench.solvers import bed_accuracy_study
+    from granular.effects.rolling import RollingResistance
+    from granular.scene.presets import shaken_bed
+    assert RollingResistance.wanted(shaken_bed(250, rolling_friction=2e-4).build()[0])
+    assert not RollingResistance.wanted(shaken_bed(250).build()[0])
+    rows = bed_accuracy_study(tmp_path, size="quick", tolerances=(1e-1, 1e-3),
+                              families=[("dual", "polyhedral")], reference=("dual", 1e-5),
+                              cache_dir=None, log=lambda *_: None, rolling=2e-4)
+    loose, tight = rows
+    assert tight["energy_error"] < loose["energy_error"]
+    with open(tmp_path / "bed_rolling_work_precision.csv") as f:
+        written = list(csv.DictReader(f))
+    assert written[-1]["cone"] == "polyhedral (reference)"
+    assert (tmp_path / "bed_rolling_work_precision.png").stat().st_size > 10_000
+
+
 def test_bed_knee_bounds_each_observable_on_its_own():
     """The knee is the cheapest run with every error within its reading; an observable that
     the tightest run does not read well (the chaotic energy history) is bounded by 1.5x that

@@ -408,10 +408,12 @@ def test_auto_picks_a_real_solver_and_config_defaults_keep_the_solvers_own():
     assert sim.solver.settings.tolerance == pytest.approx(1e-3, rel=1e-12)
     assert solver_by_name("gauss_seidel").settings == GaussSeidelSettings()
     assert solver_by_name("dual", None, None).settings.tolerance == DualSolver().settings.tolerance
-    # rolling resistance: Clarabel at its own tolerance in 2D, the dual solver in 3D, and a
-    # config's materials decide it
+    # rolling resistance: Clarabel at its own tolerance in 2D, the dual solver in 3D at the
+    # rolling bed's knee (docs/solvers.md: the polyhedral cone's 1e-5), and a config's
+    # materials decide it
     assert solver_by_name("auto", dim=2, rolling=True).name == "clarabel"
-    assert solver_by_name("auto", dim=3, rolling=True).name == "dual"
+    rolling = solver_by_name("auto", dim=3, rolling=True)
+    assert rolling.name == "dual" and rolling.settings.tolerance == 1e-5
     for mu_r, name in ((0.0, "dual"), (1e-4, "clarabel")):
         config = load_config({"dim": 2, "materials": [{"name": "default", "friction": 0.5,
                                                        "rolling_friction": mu_r}],

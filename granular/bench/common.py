@@ -28,9 +28,11 @@ class NoSolve:
 STEP_SOLVERS = ("auto", *SOLVERS, "dual_csc", "none")
 
 
-def make_solver(name, tolerance=None, max_iterations=None, dim=3, cone="exact"):
+def make_solver(name, tolerance=None, max_iterations=None, dim=3, cone="exact",
+                rolling=False):
     """A stepper solver by name (or the no-solve stand-in; auto: the one qp/auto.py picks
-    for dim and cone); tolerance or max_iterations None keeps each solver's default."""
+    for dim, cone and rolling resistance); tolerance or max_iterations None keeps each
+    solver's default."""
     if name == "none":
         return NoSolve()
     if name not in STEP_SOLVERS:
@@ -39,4 +41,5 @@ def make_solver(name, tolerance=None, max_iterations=None, dim=3, cone="exact"):
         solver = solver_by_name("dual", tolerance, max_iterations)
         solver.settings.blocks = False
         return solver
-    return solver_by_name(name, tolerance, max_iterations, dim=dim, cone=cone)
+    return solver_by_name(name, tolerance, max_iterations, dim=dim, cone=cone,
+                          rolling=rolling)

@@ -268,10 +268,13 @@ BED_OBSERVABLES = (("packing_error", "packing fraction after settling"),
                    ("energy_error", "energy history (of its range)"))
 
 
-def bed_solver_families():
+def bed_solver_families(rolling: bool = False):
     """(solver, cone) of the study: every registered solver that solves the exact cone
-    (eq. 18), and OSQP on the 8-facet polyhedral cone (eq. 16)."""
+    (eq. 18), and OSQP on the 8-facet polyhedral cone (eq. 16); with rolling resistance,
+    whose rows are polyhedral only (effects/rolling.py), every solver on those."""
     from ..qp import SOLVERS, solver_by_name
+    if rolling:
+        return [(name, "polyhedral") for name in SOLVERS]
     families = [(name, "exact") for name in SOLVERS if "exact" in solver_by_name(name).cones]
     if "osqp" in SOLVERS:
         families.append(("osqp", "polyhedral"))
@@ -289,15 +292,17 @@ def _bed_packing(model, state, floor_z):
 
 
 def bed_run(n, settle, shakes, solver, cone="exact", tolerance=None, max_iterations=None,
-            budget_seconds=np.inf):
-    """One run of the shaken bed from its initial lattice: settle, then `shakes` shakes.
+            budget_seconds=np.inf, rolling=0.0):
+    """One run of the shaken bed from its initial lattice: settle, then `shakes` shakes;
+    rolling: every pair's rolling friction mu_r [m] (then cone must be polyhedral).
     Returns costs and observables; a run past `budget_seconds` stops there and keeps only
     its cost per simulated second (observables None)."""
     from .step import SHAKEN_BED_STEP
     from ..scene.presets import shaken_bed
-    model, state = shaken_bed(n, settle=settle).build()
+    model, state = shaken_bed(n, settle=settle, rolling_friction=rolling).build()
     sim = Simulation(model, state, step_size=SHAKEN_BED_STEP, cone=cone,
-                     solver=make_solver(solver, tolerance, max_iterations, cone=cone))
+                     solver=make_solver(solver, tolerance, max_iterations, cone=cone,
+                                        rolling=rolling > 0.0))
     settle_steps = int(round(settle / SHAKEN_BED_STEP))
     total = settle_steps + int(round(shakes / (15.0 * SHAKEN_BED_STEP)))
     intruder = int(np.argmax(model.radius))
@@ -348,17 +353,20 @@ def _bed_errors(run, reference):
                                    / max(np.ptp(e_ref), 1e-300)))
 
 
-def _bed_reference(n, settle, shakes, solver, tolerance, cache_dir, log):
-    """The tight reference run, cached (it is the same every time)."""
+def _bed_reference(n, settle, shakes, solver, tolerance, cache_dir, log, rolling=0.0):
+    """The tight reference run, cached (it is the same every time); on the exact cone, or
+    with rolling resistance on the polyhedral rows."""
     from .step import SHAKEN_BED_VERSION
     path = None
+    cone = "polyhedral" if rolling > 0.0 else "exact"
     if cache_dir is not None:
+        kind = f"_rolling{rolling:g}" if rolling > 0.0 else ""
         path = Path(cache_dir) / (f"bed_reference_v{SHAKEN_BED_VERSION}_n{n}_settle{settle:g}_"
-                                  f"shakes{shakes:g}_{solver}_{tolerance:g}.npz")
+                                  f"shakes{shakes:g}{kind}_{solver}_{tolerance:g}.npz")
         if path.exists():
             with np.load(path) as data:
                 return {k: (data[k] if data[k].ndim else data[k].item()) for k in data.files}
-    run = bed_run(n, settle, shakes, solver, "exact", tolerance)
+    run = bed_run(n, settle, shakes, solver, cone, tolerance, rolling=rolling)
     log(f"reference {solver} at {tolerance:g}: {run['seconds']:.0f} s, "
         f"{run['unsolved_steps']} unsolved steps")
     if path is not None:
@@ -399,41 +407,52 @@ def bed_knees(rows):
 
 def bed_accuracy_study(out_dir, size="default", tolerances=(1e-1, 1e-2, 1e-3, 1e-4),
                        caps=(), families=None, reference=("clarabel", 1e-10),
-                       budget_seconds=60.0, cache_dir="runs/bench_cache", log=print):
+                       budget_seconds=60.0, cache_dir="runs/bench_cache", log=print,
+                       rolling=0.0):
     """Every (solver, cone) of `families` (default: bed_solver_families()) at each tolerance,
     and at each iteration cap in `caps` (tolerance 1e-12, so the cap binds), on the shaken
-    bed; errors against the reference run. Writes bed_work_precision.csv and .png."""
+    bed, with every pair's rolling friction `rolling` [m]; errors against the reference run.
+    Writes bed_work_precision.csv and .png (bed_rolling_work_precision.* with rolling)."""
     n, settle, shakes = BED_STUDY_SIZES[size]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    families = bed_solver_families() if families is None else families
+    families = bed_solver_families(rolling > 0.0) if families is None else families
     for solver, cone in families:  # compile outside the timings
-        bed_run(250, 0.01, 0.1, solver, cone, 1e-2)
-    ref = _bed_reference(n, settle, shakes, *reference, cache_dir, log)
+        bed_run(250, 0.01, 0.1, solver, cone, 1e-2, rolling=rolling)
+    ref = _bed_reference(n, settle, shakes, *reference, cache_dir, log, rolling)
     rows = []
     settings = [(t, None) for t in tolerances] + [(1e-12, c) for c in caps]
     for solver, cone in families:
         for tolerance, cap in settings:
-            run = bed_run(n, settle, shakes, solver, cone, tolerance, cap, budget_seconds)
+            run = bed_run(n, settle, shakes, solver, cone, tolerance, cap, budget_seconds,
+                          rolling)
             row = dict(n=n, solver=solver, cone=cone, tolerance=tolerance, max_iterations=cap,
                        **{k: v for k, v in run.items() if k != "energy"},
                        **_bed_errors(run, ref))
             rows.append(row)
             log(json.dumps(row))
     bed_knees(rows)
-    reference_row = dict(n=n, solver=reference[0], cone="exact (reference)",
+    reference_cone = "polyhedral" if rolling > 0.0 else "exact"
+    reference_row = dict(n=n, solver=reference[0], cone=f"{reference_cone} (reference)",
                          tolerance=reference[1], max_iterations=None,
                          **{k: v for k, v in ref.items() if k != "energy"},
                          **{k: 0.0 for k in BED_READING}, knee=False, score=0.0)
-    with open(out_dir / "bed_work_precision.csv", "w", newline="") as f:
+    name = bed_study_name(rolling)
+    with open(out_dir / f"{name}.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows + [reference_row])
-    plot_bed_work_precision(rows, out_dir / "bed_work_precision.png",
-                            f"shaken bed: {n} spheres, {settle:g} s settling + {shakes:g} "
-                            f"shakes; reference {reference[0]} at {reference[1]:g} "
+    rolls = f", rolling friction {rolling * 1e3:g} mm" if rolling > 0.0 else ""
+    plot_bed_work_precision(rows, out_dir / f"{name}.png",
+                            f"shaken bed: {n} spheres{rolls}, {settle:g} s settling + "
+                            f"{shakes:g} shakes; reference {reference[0]} at {reference[1]:g} "
                             f"({ref['seconds_per_simulated_second']:.0f} s per simulated s)")
     return rows
+
+
+def bed_study_name(rolling: float = 0.0) -> str:
+    """The file name (without suffix) of the bed study's table and plot."""
+    return "bed_rolling_work_precision" if rolling > 0.0 else "bed_work_precision"
 
 
 def plot_bed_work_precision(rows, path, title):
@@ -482,10 +501,13 @@ def _run_accuracy(args):
         caps = tuple(int(c) for c in args.caps.split(",")) if args.caps else ()
         families = None if args.solvers is None else [
             tuple(f.split(":")) if ":" in f else (f, "exact") for f in args.solvers.split(",")]
+        if args.rolling < 0.0:
+            raise ValueError(f"--rolling must be >= 0 (metres), got {args.rolling:g}")
         bed_accuracy_study(args.out, args.size, tolerances, caps, families,
                            (args.reference, args.reference_tolerance), args.budget,
-                           args.cache_dir)
-        print(f"wrote {Path(args.out) / 'bed_work_precision.csv'} and bed_work_precision.png")
+                           args.cache_dir, rolling=args.rolling)
+        name = bed_study_name(args.rolling)
+        print(f"wrote {Path(args.out) / name}.csv and {name}.png")
         return
     if args.size == "small":
         raise ValueError("--size small is for --study bed; brazil_nut has default and quick")
@@ -532,5 +554,8 @@ def register_bench(sub) -> None:
                    "its cost")
     p.add_argument("--cache-dir", default="runs/bench_cache",
                    help="bed: where the reference run is kept")
+    p.add_argument("--rolling", type=float, default=0.0,
+                   help="bed: every pair's rolling friction mu_r [m] (e.g. 2e-4); > 0 runs "
+                   "every solver on the polyhedral rolling rows (default: 0, none)")
     p.add_argument("--h-divisors", default="1,2,4", help="brazil_nut: h = h0 / divisor")
     p.set_defaults(func=_run_accuracy)

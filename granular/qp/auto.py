@@ -20,8 +20,12 @@ by side (docs/solvers.md, "Choosing a solver" and "What accuracy costs on the sh
   (mu_r = 0.2 mm, with and without cohesion) APGD took a median of 2400-2600 iterations a
   step, 134-158 ms, Clarabel 28-30 iterations, 61 ms (2.2-3.8x less solve over the run);
   at 2400 disks 424 against 879 ms (docs/solvers.md, "Choosing a solver"). In 3D (8 facets
-  x 4 rolling rows, 32 a contact) APGD stays: Clarabel's factorization of a 500-sphere bed's
-  60 000 rows took ~30 s a step against APGD's 3.4-6.9 s.
+  x 4 rolling rows, 32 a contact) APGD stays, at the polyhedral cone's 1e-5, which the
+  shaken bed's study with rolling friction confirms as its knee (`granular bench accuracy
+  --rolling 2e-4`, docs/solvers.md "What accuracy costs with rolling resistance"): only
+  there does its packing fraction come within 1e-3 of the reference's (2.5-4.6e-3 off from
+  1e-2 to 1e-4). Clarabel was 6.5x faster on that study's 250 spheres, but on a 500-sphere
+  bed's 60 000 rows some of its steps take 20-30 s (others 1-2 s) against APGD's 3-7 s.
 * exact cone (eq. 18), 2D: the same as the polyhedral cone (the 2D exact cone is the
   two-facet polyhedral one).
 * exact cone, 3D: the dual solver at relative tolerance 3e-3 x min(1, h_study / h) unless the

@@ -55,7 +55,8 @@ def bed_width(small_count: int, small_radius: float = 0.002) -> float:
 def shaken_bed(small_count: int = 1000, small_radius: float = 0.002,
                intruder_radius: float = 0.006, friction: float = 0.5, density: float = 2500.0,
                amplitude: float = 0.002, frequency: float = 15.0, settle: float = 0.3,
-               polydispersity: float = 0.1, seed: int = 0, tiles: int = 1) -> Scene:
+               polydispersity: float = 0.1, seed: int = 0, tiles: int = 1,
+               rolling_friction: float = 0.0) -> Scene:
     """The dense 3D bed of issue 11 (the benchmarks' shaken bed): `small_count` glass spheres
     of radius `small_radius` (radii uniform in [(1 - polydispersity) r, r]) on a loose
     lattice (gaps of 5% of a diameter) over one intruder of `intruder_radius` resting on the
@@ -65,7 +66,8 @@ def shaken_bed(small_count: int = 1000, small_radius: float = 0.002,
     amplitude * sin(2 pi f (t - settle)) (defaults: 2 mm at 15 Hz, Gamma = 1.8).
     tiles = k > 1: k x k copies of that bed side by side in one box k times as wide (bodies
     tile by tile, each tile's spheres then its intruder), e.g. 10^5 spheres from 100 beds of
-    1000 whose settled state bench.tile_capture copies."""
+    1000 whose settled state bench.tile_capture copies. rolling_friction: mu_r [m] of every
+    pair (effects/rolling.py; the bed then needs the polyhedral cone)."""
     rng = np.random.default_rng(seed)
     width = bed_width(small_count, small_radius)
     if width < 2.0 * (intruder_radius + 2.0 * small_radius):
@@ -85,7 +87,8 @@ def shaken_bed(small_count: int = 1000, small_radius: float = 0.002,
     positions[:, :2] += (0.04 * small_radius) * (2.0 * rng.random((small_count, 2)) - 1.0)
     positions[:, :2] = np.clip(positions[:, :2], radii[:, None], width - radii[:, None])
     scene = Scene(dim=3)
-    scene.add_material("default", friction=friction, density=density)
+    scene.add_material("default", friction=friction, density=density,
+                       rolling_friction=rolling_friction)
     for i in range(tiles):
         for j in range(tiles):
             offset = np.array([i * width, j * width, 0.0])
