@@ -358,7 +358,7 @@ def _bed_reference(n, settle, shakes, solver, tolerance, cache_dir, log, rolling
     with rolling resistance on the polyhedral rows."""
     from .step import SHAKEN_BED_VERSION
     path = None
-    cone = "polyhedral" if rolling > 0.0 else "exact"
+    cone = bed_cone(rolling)
     if cache_dir is not None:
         kind = f"_rolling{rolling:g}" if rolling > 0.0 else ""
         path = Path(cache_dir) / (f"bed_reference_v{SHAKEN_BED_VERSION}_n{n}_settle{settle:g}_"
@@ -432,8 +432,7 @@ def bed_accuracy_study(out_dir, size="default", tolerances=(1e-1, 1e-2, 1e-3, 1e
             rows.append(row)
             log(json.dumps(row))
     bed_knees(rows)
-    reference_cone = "polyhedral" if rolling > 0.0 else "exact"
-    reference_row = dict(n=n, solver=reference[0], cone=f"{reference_cone} (reference)",
+    reference_row = dict(n=n, solver=reference[0], cone=f"{bed_cone(rolling)} (reference)",
                          tolerance=reference[1], max_iterations=None,
                          **{k: v for k, v in ref.items() if k != "energy"},
                          **{k: 0.0 for k in BED_READING}, knee=False, score=0.0)
@@ -448,6 +447,12 @@ def bed_accuracy_study(out_dir, size="default", tolerances=(1e-1, 1e-2, 1e-3, 1e
                             f"{shakes:g} shakes; reference {reference[0]} at {reference[1]:g} "
                             f"({ref['seconds_per_simulated_second']:.0f} s per simulated s)")
     return rows
+
+
+def bed_cone(rolling: float = 0.0) -> str:
+    """The cone of the bed study's reference and of a solver named without one: the exact
+    cone (eq. 18), or with rolling friction the polyhedral rolling rows, its only form."""
+    return "polyhedral" if rolling > 0.0 else "exact"
 
 
 def bed_study_name(rolling: float = 0.0) -> str:
@@ -499,10 +504,11 @@ def _run_accuracy(args):
         given = args.tolerances or "1e-1,1e-2,1e-3,1e-4"
         tolerances = tuple(float(t) for t in given.split(","))
         caps = tuple(int(c) for c in args.caps.split(",")) if args.caps else ()
-        families = None if args.solvers is None else [
-            tuple(f.split(":")) if ":" in f else (f, "exact") for f in args.solvers.split(",")]
         if args.rolling < 0.0:
             raise ValueError(f"--rolling must be >= 0 (metres), got {args.rolling:g}")
+        families = None if args.solvers is None else [
+            tuple(f.split(":")) if ":" in f else (f, bed_cone(args.rolling))
+            for f in args.solvers.split(",")]
         bed_accuracy_study(args.out, args.size, tolerances, caps, families,
                            (args.reference, args.reference_tolerance), args.budget,
                            args.cache_dir, rolling=args.rolling)
@@ -545,7 +551,8 @@ def register_bench(sub) -> None:
                    "the cap binds")
     p.add_argument("--solvers", default=None,
                    help="bed: comma-separated name[:cone] (default: every registered solver "
-                   "with the exact cone, and osqp:polyhedral)")
+                   "with the exact cone, and osqp:polyhedral; with --rolling every solver on "
+                   "the polyhedral rows, a name without a cone too)")
     p.add_argument("--reference", default="clarabel", help="bed: the reference solver")
     p.add_argument("--reference-tolerance", type=float, default=1e-10,
                    help="bed: the reference solver's tolerance")
