@@ -25,10 +25,13 @@ class Capture:
         return self.inner.solve(qp, warm_x, warm_impulse)
 
 
-def captured_qp(dim, cone="polyhedral", n=60, steps=4, facets=8, friction=0.5, solver=None):
-    """The QP (and warm start) of step `steps` of a settling pile of n bodies."""
+def captured_qp(dim, cone="polyhedral", n=60, steps=4, facets=8, friction=0.5, solver=None,
+                rolling=0.0):
+    """The QP (and warm start) of step `steps` of a settling pile of n bodies; rolling: every
+    pair's rolling friction mu_r [m] (effects/rolling.py's rows, polyhedral)."""
     from granular.qp import DualSolver
     model, state = granular.settled_pile(dim, n, friction=friction).build()
+    model.rolling_friction[...] = rolling
     inner = solver or (DualSolver(tolerance=1e-9) if cone == "exact" else None)
     capture = Capture(inner or granular.OSQPSolver())
     sim = Simulation(model, state, step_size=1e-3, cone_facets=facets, solver=capture,

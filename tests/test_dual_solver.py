@@ -244,7 +244,7 @@ def test_sphere_form_refuses_blocks_that_are_not_spheres():
     bent_block = b["block"].copy()
     bent_block[3 * (b["col_start"][7] + 4) + 2] += 1e-6 * np.abs(b["block"]).max()
     ops = with_body_form((3, bent_block, *columns[2:]), ContactBlocks())
-    assert bk.form_of(ops[0], ops[6]) == bk.COLUMNS3
+    assert bk.form_of(ops[0], ops[6], ops[7]) == bk.COLUMNS3
 
 
 def test_assembled_sphere_form_is_the_fitted_one_and_solves_alike():
@@ -359,13 +359,29 @@ def test_polyhedral_rows_on_blocks_are_the_csc_iteration():
     assert blocks.impulse.min() >= 0.0
 
 
+def _assert_passes_match_the_csc(qp, ops):
+    """A^T gamma - q and A x - l through the block passes of ops are the CSC's, to rounding,
+    at random gamma and x."""
+    from granular.qp import _dual_block_kernels as bk
+    from granular.qp._dual_kernels import times_minus, transpose_times_minus
+    rng = np.random.default_rng(4)
+    gamma, x = rng.normal(size=qp.n_rows), rng.normal(size=qp.n_vars)
+    out_x, out_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
+    bk.kernels(ops, 1).transpose_times_minus(*ops, gamma, qp.q, out_x, np.empty((1, qp.n_vars)))
+    bk.kernels(ops, 1).times_minus(*ops, x, qp.lower, out_g, np.empty((1, qp.n_vars)))
+    csc_x, csc_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
+    transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q, csc_x)
+    times_minus(qp.col_ptr, qp.row_index, qp.values, x, qp.lower, csc_g)
+    assert np.allclose(out_x, csc_x, rtol=0, atol=1e-12 * np.abs(csc_x).max())
+    assert np.allclose(out_g, csc_g, rtol=0, atol=1e-12 * np.abs(csc_g).max())
+
+
 def test_facet_form_passes_match_the_csc():
     """3D polyhedral contacts (eq. 16, m = 8 facet rows each) in the facet form: each block
     is kept as the 3 x 12 block of [n; mu t1; mu t2] it is made of (in the sphere form), and
     A^T gamma - q and A x - l through it are the CSC's. A block whose rows are not such facets (one entry
     changed) is refused, so it keeps the column passes."""
     from granular.qp import _dual_block_kernels as bk
-    from granular.qp._dual_kernels import times_minus, transpose_times_minus
     from granular.qp.blocks import ContactBlocks
     qp, _, _, _ = captured_qp(3, cone="polyhedral", n=120)
     sizes = np.diff(qp.row_start)
@@ -378,19 +394,57 @@ def test_facet_form_passes_match_the_csc():
     sphere = np.empty(15 * contacts)
     assert bk.sphere_layout(body, pair, sphere)
     ops = (8, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start, pair, sphere)
-    rng = np.random.default_rng(4)
-    gamma, x = rng.normal(size=qp.n_rows), rng.normal(size=qp.n_vars)
-    out_x, out_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
-    bk.kernels(ops, 1).transpose_times_minus(*ops, gamma, qp.q, out_x, np.empty((1, qp.n_vars)))
-    bk.kernels(ops, 1).times_minus(*ops, x, qp.lower, out_g, np.empty((1, qp.n_vars)))
-    csc_x, csc_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
-    transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q, csc_x)
-    times_minus(qp.col_ptr, qp.row_index, qp.values, x, qp.lower, csc_g)
-    assert np.allclose(out_x, csc_x, rtol=0, atol=1e-12 * np.abs(csc_x).max())
-    assert np.allclose(out_g, csc_g, rtol=0, atol=1e-12 * np.abs(csc_g).max())
+    _assert_passes_match_the_csc(qp, ops)
     changed = b["block"].copy()
     changed[8 * b["col_start"][5] + 3] *= 1.01
     assert not bk.facet_layout(8, b["cols"], b["col_start"], changed, pair, body)
+
+
+def test_rolling_form_passes_match_the_csc():
+    """3D rolling facets (effects/rolling.py: 8 sliding x 4 rolling rows a contact) in the
+    rolling form: each block kept as the 5 x 12 block of [n; mu t1; mu t2] and the two
+    rolling rows it is made of (17 numbers a contact in the sphere form), and A^T gamma - q
+    and A x - l through it are the CSC's. Blocks whose rows are plain facets, or not of
+    that shape (one entry changed), are refused: they keep their own passes."""
+    from granular.qp import _dual_block_kernels as bk
+    from granular.qp.blocks import ContactBlocks
+    from granular.qp.dual_solver import with_body_form
+    qp, _, _, _ = captured_qp(3, cone="polyhedral", n=120, rolling=2e-4)
+    sizes = np.diff(qp.row_start)
+    assert np.all(sizes == 32)
+    contacts = sizes.shape[0]
+    blocks = ContactBlocks()
+    b = blocks.gather(qp, False, np.zeros(contacts))
+    ops = with_body_form((32, b["block"], b["cols"], b["block_start"], b["col_start"],
+                          qp.row_start, *bk.NO_BODIES), blocks)
+    assert bk.form_of(ops[0], ops[6], ops[7]) == bk.BODY_ROLLING
+    _assert_passes_match_the_csc(qp, ops)
+    pair, body = np.empty((contacts, 2), np.int64), np.empty(36 * contacts)
+    roll = np.empty(24 * contacts)
+    assert not bk.facet_layout(32, b["cols"], b["col_start"], b["block"], pair, body)
+    assert not bk.rolling_layout(4, 8, b["cols"], b["col_start"], b["block"], pair, body, roll)
+    changed = b["block"].copy()
+    changed[32 * b["col_start"][5] + 3] *= 1.01
+    assert not bk.rolling_layout(8, 4, b["cols"], b["col_start"], changed, pair, body, roll)
+    facets, _, _, _ = captured_qp(3, cone="polyhedral", n=120)
+    b = ContactBlocks().gather(facets, False, np.zeros(facets.row_start.shape[0] - 1))
+    assert not bk.rolling_layout(4, 2, b["cols"], b["col_start"], b["block"], pair, body, roll)
+
+
+def test_3d_rolling_facets_on_blocks_are_the_csc_iteration():
+    """The dual solver on 3D rolling facets takes the rolling form: the CSC path's iteration
+    (the same count to 1 %, the same answer to the tolerance: the two paths' sums round
+    apart, and the rolling directions are the slow ones, so their answers differ by ~10-50x
+    the tolerance, shrinking with it) and its residual measure."""
+    qp, warm_x, warm_impulse, _ = captured_qp(3, cone="polyhedral", n=120, rolling=2e-4)
+    csc = DualSolver(tolerance=1e-8, blocks=False).solve(qp, warm_x, warm_impulse)
+    blocks = DualSolver(tolerance=1e-8).solve(qp, warm_x, warm_impulse)
+    assert csc.solved and blocks.solved and csc.iterations > 1000
+    assert abs(blocks.iterations - csc.iterations) <= 0.01 * csc.iterations
+    assert np.abs(blocks.x - csc.x).max() < 1e-6 * np.abs(csc.x).max()
+    assert blocks.residual == pytest.approx(
+        contact_residuals(qp, blocks.x, blocks.impulse)["relative"], rel=1e-6)
+    assert blocks.impulse.min() >= 0.0
 
 
 def test_3d_facets_on_blocks_are_the_csc_iteration():

@@ -44,6 +44,24 @@ def test_two_threads_give_the_one_thread_answer(dim, mixed, monkeypatch):
     assert abs(two.iterations - one.iterations) <= 0.1 * one.iterations
 
 
+@two_threads
+def test_two_threads_give_the_one_thread_answer_on_rolling_facets(monkeypatch):
+    """The same on 3D rolling facets (the rolling form, effects/rolling.py), at a tighter
+    tolerance: their slow rolling directions leave answers that meet one tolerance 10-100x
+    its size apart (test_dual_solver's rolling-form test: 1.2e-7 of |x| between the column
+    and the block passes at 1e-8, 1.3e-6 here between one and two threads)."""
+    monkeypatch.setattr(dual_solver, "PARALLEL_MIN_CONTACTS", 0)
+    qp, warm_x, _, _ = captured_qp(3, cone="polyhedral", n=120, rolling=2e-4)
+    one = DualSolver(tolerance=1e-8, threads=1).solve(qp, warm_x, np.zeros(qp.n_rows))
+    two = DualSolver(tolerance=1e-8, threads=2).solve(qp, warm_x, np.zeros(qp.n_rows))
+    assert block_kernels._variant(block_kernels.BODY_ROLLING, True, False).apgd.signatures
+    assert one.solved and two.solved and one.iterations > 1000
+    for result in (one, two):
+        assert contact_residuals(qp, result.x, result.impulse)["relative"] <= 1e-8
+    assert np.abs(two.x - one.x).max() < 1e-5 * np.abs(one.x).max()
+    assert abs(two.iterations - one.iterations) <= 0.1 * one.iterations
+
+
 def test_small_problems_stay_serial(monkeypatch):
     """Below PARALLEL_MIN_CONTACTS a solve with threads > 1 takes the serial kernels."""
     chosen = []

@@ -24,7 +24,11 @@ assembler writes that form itself (ContactQP.spheres, qp/_kernels.sphere_form), 
 of three dofs) has its own 2 x 6 layout. 3D polyhedral contacts of m facet rows (eq. 16) keep
 the 3 x 12 block of [n; mu t1; mu t2] their rows are made of (`facet_layout`), in the sphere
 form too: a pass maps a contact's m multipliers onto it and back with the facets' cos and
-sin, so it reads 15 numbers a contact, not 12 m. Elsewhere (a block of another form) `pair`
+sin, so it reads 15 numbers a contact, not 12 m. 3D rolling facets (m x R rows, n + mu d_i
++ mu_r rho_j) keep the 5 x 12 block of those three rows and the two rolling rows, which on
+spheres are two multiples of the sliding rows' F (`rolling_layout`, `rolling_form`): 17
+numbers a contact, not 12 m R (384 for 8 x 4: 4.2x less time an iteration on a 500-sphere
+bed's 1944 contacts, the same iterations). Elsewhere (a block of another form) `pair`
 is empty (NO_BODIES) and the passes take the column-index loops.
 
 Preconditioning keeps the cone: gamma_c = D_c y_c with D_c = diag(d_n, d_t, d_t) maps the
@@ -73,11 +77,13 @@ _PASSES = []              # the Python functions of the passes, compiled per var
 # holds its own form's loops only: numba drops the other branches before it types them.
 # (With the form a run-time argument every kernel compiled every form's loops, and a first
 # run spent ~20 s of its ~35 s compiling this module.)
-BODY3, BODY2, BODY_FACETS, COLUMNS3, COLUMNS2, COLUMN_FACETS, COLUMNS = range(7)
-FACET_ROWS = -1     # ROWS of the facet forms: m >= 4 rows of eq. (16) per contact
+BODY3, BODY2, BODY_FACETS, COLUMNS3, COLUMNS2, COLUMN_FACETS, COLUMNS, BODY_ROLLING = range(8)
+FACET_ROWS = -1     # ROWS of the facet forms: m >= 4 rows of eq. (16) per contact (or m x R
+#                     rolling facets), each kept >= 0
 _FORMS = {BODY3: ("body3", 3), BODY2: ("body2", 2), BODY_FACETS: ("body_facets", FACET_ROWS),
           COLUMNS3: ("columns3", 3), COLUMNS2: ("columns2", 2),
-          COLUMN_FACETS: ("column_facets", FACET_ROWS), COLUMNS: ("columns", MIXED)}
+          COLUMN_FACETS: ("column_facets", FACET_ROWS), COLUMNS: ("columns", MIXED),
+          BODY_ROLLING: ("body_rolling", FACET_ROWS)}
 FORM = ROWS = FAR = PARALLEL = None        # each variant's namespace sets them
 
 # numba's fastmath flags of the passes: sums may be reordered (and a * b + c fused), so the
@@ -93,16 +99,20 @@ def _pass(function):
     return function
 
 
-def form_of(rows: int, pair: np.ndarray) -> int:
+def form_of(rows: int, pair: np.ndarray, body: np.ndarray) -> int:
     """The form of the operands (rows, ..., pair, body): the body form (pair not empty,
-    body_layout or facet_layout) or the column-index one, by the contacts' rows."""
+    body_layout, facet_layout or rolling_layout: a rolling form's body is longer than the
+    sphere form's 15 numbers a contact, rolling_form) or the column-index one, by the
+    contacts' rows."""
     bodies = pair.shape[0] > 0
     if rows == 3:
         return BODY3 if bodies else COLUMNS3
     if rows == 2:
         return BODY2 if bodies else COLUMNS2
     if rows > 3:
-        return BODY_FACETS if bodies else COLUMN_FACETS
+        if not bodies:
+            return COLUMN_FACETS
+        return BODY_ROLLING if body.shape[0] > 15 * pair.shape[0] else BODY_FACETS
     return COLUMNS
 
 
@@ -196,6 +206,24 @@ def _facet_angles(facets):
     return cos, sin
 
 
+NO_SIDE = -1           # _side_start: the contact has one body
+NOT_ONE_BODY = -2      # _side_start: the side's six columns are not one body's dofs
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _side_start(cols, c0, width, side):
+    """The first column of side `side` (0 or 1) of a 3D contact whose `width` columns start
+    at cols[c0]: six consecutive dofs of one body, or NO_SIDE (a contact with one body has no
+    second side) or NOT_ONE_BODY (its six columns are not one body's)."""
+    if 6 * side >= width:
+        return NO_SIDE
+    first = cols[c0 + 6 * side]
+    for m in range(6):
+        if cols[c0 + 6 * side + m] != first + m:
+            return NOT_ONE_BODY
+    return first
+
+
 @njit(cache=True, error_model="numpy")
 def facet_layout(facets, cols, col_start, block, pair, body):
     """The body form of 3D polyhedral contacts of m = `facets` rows each (eq. 16: row k is
@@ -207,7 +235,29 @@ def facet_layout(facets, cols, col_start, block, pair, body):
     where a contact's columns are not one or two bodies' 6 dofs, or its rows are not facets of
     that form (rolling facets, effects/rolling.py): the rows rebuilt from B_c are checked
     against the block."""
-    cos, sin = _facet_angles(facets)
+    return rolling_layout(facets, 0, cols, col_start, block, pair, body, np.empty(0))
+
+
+@njit(cache=True, error_model="numpy")
+def rolling_layout(facets, rolling_facets, cols, col_start, block, pair, body, roll):
+    """The body form of 3D contacts of m x R rolling facet rows (effects/rolling.py,
+    qp/_kernels.rolling_row: row k = i R + j is n + mu d_i + mu_r rho_j on the rotations, with
+    d_i, rho_j at the angles 2 pi i / m, 2 pi j / R), m = `facets`, R = `rolling_facets`,
+    both >= 3: a contact's block is C B_c with C_ij = (1, cos_i, sin_i, cos_j, sin_j) and B_c
+    the 5 x 12 block of [n; mu t1; mu t2; mu_r t1 (rotations); mu_r t2 (rotations)],
+    recovered by sums over the facets as facet_layout does over one index. `body` gets its
+    first three rows in facet_layout's layout (then sphere_layout's), roll[24 c:] the two
+    rolling rows' entries (side, column, row). Returns False (pair, body and roll unusable)
+    where a contact's columns are not one or two bodies' 6 dofs, or its rows are not rolling
+    facets of that shape (the rows rebuilt from B_c are checked against the block).
+    rolling_facets = 0: eq. (16)'s m facet rows alone (facet_layout; roll unused)."""
+    cos_i, sin_i = _facet_angles(facets)
+    rolling = max(rolling_facets, 1)
+    if rolling_facets > 0:
+        cos_j, sin_j = _facet_angles(rolling)
+    else:           # one "rolling facet" of zero weight: the sums below are facet_layout's
+        cos_j, sin_j = np.zeros(1), np.zeros(1)
+    rows = facets * rolling
     for c in range(col_start.shape[0] - 1):
         c0 = col_start[c]
         width = col_start[c + 1] - c0
@@ -215,37 +265,86 @@ def facet_layout(facets, cols, col_start, block, pair, body):
             return False
         for side in range(2):
             at = (2 * c + side) * 18
-            if 6 * side >= width:
+            first = _side_start(cols, c0, width, side)
+            if first == NOT_ONE_BODY:
+                return False
+            if first == NO_SIDE:
                 pair[c, side] = pair[c, 0]
                 for k in range(18):
                     body[at + k] = 0.0
+                if rolling_facets > 0:
+                    for k in range(12):
+                        roll[(2 * c + side) * 12 + k] = 0.0
                 continue
-            first = cols[c0 + 6 * side]
-            for m in range(6):
-                if cols[c0 + 6 * side + m] != first + m:
-                    return False
             pair[c, side] = first
             for m in range(6):
-                column = facets * (c0 + 6 * side + m)
-                n = 0.0
-                t1 = 0.0
-                t2 = 0.0
-                size = 0.0
-                for k in range(facets):
-                    a = block[column + k]
-                    n += a
-                    t1 += cos[k] * a
-                    t2 += sin[k] * a
-                    size = max(size, abs(a))
-                n /= facets
-                t1 *= 2.0 / facets
-                t2 *= 2.0 / facets
-                for k in range(facets):
-                    if abs(n + cos[k] * t1 + sin[k] * t2 - block[column + k]) > 1e-12 * size:
-                        return False
+                column = rows * (c0 + 6 * side + m)
+                n = t1 = t2 = r1 = r2 = size = 0.0
+                for i in range(facets):
+                    for j in range(rolling):
+                        a = block[column + i * rolling + j]
+                        n += a
+                        t1 += cos_i[i] * a
+                        t2 += sin_i[i] * a
+                        r1 += cos_j[j] * a
+                        r2 += sin_j[j] * a
+                        size = max(size, abs(a))
+                n /= rows
+                t1 *= 2.0 / rows
+                t2 *= 2.0 / rows
+                r1 *= 2.0 / rows
+                r2 *= 2.0 / rows
+                if m < 3 and max(abs(r1), abs(r2)) > 1e-12 * size:
+                    return False        # a rolling row acts on the rotations only
+                for i in range(facets):
+                    for j in range(rolling):
+                        rebuilt = n + cos_i[i] * t1 + sin_i[i] * t2 + cos_j[j] * r1 + \
+                            sin_j[j] * r2
+                        if abs(rebuilt - block[column + i * rolling + j]) > 1e-12 * size:
+                            return False
                 body[at + 3 * m] = n
                 body[at + 3 * m + 1] = t1
                 body[at + 3 * m + 2] = t2
+                if rolling_facets > 0:
+                    roll[(2 * c + side) * 12 + 2 * m] = r1
+                    roll[(2 * c + side) * 12 + 2 * m + 1] = r2
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def rolling_form(roll, rolling_facets, sphere):
+    """The rolling form: the sphere form (sphere_layout) of the rows [n; mu t1; mu t2] in
+    sphere[:15 C], then two numbers a contact, and R. A sphere's rolling row j acts on side s's
+    rotations as mu_r t_j / sqrt(I_s): a multiple r_s of the sliding row's linear part F_j =
+    mu t_j / sqrt(m_a) (r_a = mu_r sqrt(m_a) / (mu sqrt(I_a)), r_b the same with -sqrt(I_b);
+    0 for a contact's absent second side), so sphere[15 C + 2 c:] = r_a, r_b, and
+    sphere[17 C] = R. Returns False (sphere unusable) where a contact's rolling rows differ
+    from that form by more than 1e-12 of their norm."""
+    contacts = roll.shape[0] // 24
+    tail = 15 * contacts
+    for c in range(contacts):
+        f = 15 * c + 3              # F_1 and F_2: sphere[f:f + 3], sphere[f + 3:f + 6]
+        basis = 0.0
+        for k in range(6):
+            basis += sphere[f + k] ** 2
+        for side in range(2):
+            p = (2 * c + side) * 12 + 6     # the rotations' three columns, two rows each
+            dot = 0.0
+            size = 0.0
+            for m in range(3):
+                for row in range(2):
+                    e = roll[p + 2 * m + row]
+                    dot += e * sphere[f + 3 * row + m]
+                    size += e * e
+            r = dot / basis if basis > 0.0 else 0.0
+            misfit = 0.0
+            for m in range(3):
+                for row in range(2):
+                    misfit += (roll[p + 2 * m + row] - r * sphere[f + 3 * row + m]) ** 2
+            if misfit > 1e-24 * max(size, 1e-300) and size > 0.0:
+                return False
+            sphere[tail + 2 * c + side] = r
+    sphere[17 * contacts] = rolling_facets
     return True
 
 
@@ -380,9 +479,14 @@ def _store6(out, a, s0, s1, s2, s3, s4, s5):
 def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, lo, hi, gamma,
              out):
     """out[cols_c] += B_c^T gamma_c for the contacts lo..hi-1."""
-    if FORM == BODY3 or FORM == BODY_FACETS:
+    if FORM == BODY3 or FORM == BODY_FACETS or FORM == BODY_ROLLING:
         if FORM == BODY_FACETS:
             cos, sin = _facet_angles(rows)
+        if FORM == BODY_ROLLING:
+            n_contacts = pair.shape[0]
+            rolling = int(body[17 * n_contacts])
+            cos, sin = _facet_angles(rows // rolling)
+            cos_j, sin_j = _facet_angles(rolling)
         # The first body's six sums are held here over its run of contacts (contacts are
         # sorted by their key, first body first: ~4.5 a body on the 3D bed) and stored once,
         # instead of each contact adding into memory what the one before it has just
@@ -399,7 +503,7 @@ def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, l
                 g0 = gamma[3 * c]
                 g1 = gamma[3 * c + 1]
                 g2 = gamma[3 * c + 2]
-            else:       # 3D facets (facet_layout): B_c^T (C^T gamma_c)
+            elif FORM == BODY_FACETS:       # 3D facets (facet_layout): B_c^T (C^T gamma_c)
                 g0 = 0.0
                 g1 = 0.0
                 g2 = 0.0
@@ -408,6 +512,18 @@ def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, l
                     g0 += gk
                     g1 += cos[k] * gk
                     g2 += sin[k] * gk
+            else:       # rolling facets (rolling_layout): C^T gamma_c, five sums
+                g0 = g1 = g2 = g3 = g4 = 0.0
+                k = rows * c
+                for i in range(rows // rolling):
+                    for j in range(rolling):
+                        gk = gamma[k]
+                        g0 += gk
+                        g1 += cos[i] * gk
+                        g2 += sin[i] * gk
+                        g3 += cos_j[j] * gk
+                        g4 += sin_j[j] * gk
+                        k += 1
             a = pair[c, 0]
             if a != run:
                 if run >= 0:
@@ -416,6 +532,20 @@ def _scatter(rows, block, cols, block_start, col_start, row_start, pair, body, l
                 s0, s1, s2, s3, s4, s5 = out[a], out[a + 1], out[a + 2], out[a + 3], \
                     out[a + 4], out[a + 5]
             w0, w1, w2, w3, w4, w5 = _sphere_scatter3(body, pair, c, g0, g1, g2, out)
+            if FORM == BODY_ROLLING:    # the rolling rows' torque g3 F_1 + g4 F_2, times r_s
+                f = 15 * c + 3
+                u0 = g3 * body[f] + g4 * body[f + 3]
+                u1 = g3 * body[f + 1] + g4 * body[f + 4]
+                u2 = g3 * body[f + 2] + g4 * body[f + 5]
+                ra = body[15 * n_contacts + 2 * c]
+                rb = body[15 * n_contacts + 2 * c + 1]
+                w3 += ra * u0
+                w4 += ra * u1
+                w5 += ra * u2
+                b = pair[c, 1]
+                out[b + 3] += rb * u0
+                out[b + 4] += rb * u1
+                out[b + 5] += rb * u2
             s0 += w0
             s1 += w1
             s2 += w2
@@ -514,9 +644,13 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, bod
     `rows` made the 2D gather 2.6x slower, 8.8 -> 23 ns per contact). The parallel
     variant's 3D body forms split the contacts into partial.shape[0] chunks (its threads)."""
     n_contacts = row_start.shape[0] - 1
-    if FORM == BODY3 or FORM == BODY_FACETS:
+    if FORM == BODY3 or FORM == BODY_FACETS or FORM == BODY_ROLLING:
         if FORM == BODY_FACETS:
             cos, sin = _facet_angles(rows)
+        if FORM == BODY_ROLLING:
+            rolling = int(body[17 * n_contacts])
+            cos, sin = _facet_angles(rows // rolling)
+            cos_j, sin_j = _facet_angles(rolling)
         # each chunk's contacts in order, the first body's six entries of x held over its
         # run of contacts as _scatter holds its sums: A x 3.8 -> 3.3 ns a contact on the
         # 1000-sphere bed (in the parallel variant one chunk a thread: partial's rows)
@@ -538,10 +672,26 @@ def _times_minus(rows, block, cols, block_start, col_start, row_start, pair, bod
                     g[3 * c] = y0 - lower[3 * c]
                     g[3 * c + 1] = y1 - lower[3 * c + 1]
                     g[3 * c + 2] = y2 - lower[3 * c + 2]
-                else:       # 3D facets (facet_layout): C (B_c x) - l
+                elif FORM == BODY_FACETS:       # 3D facets (facet_layout): C (B_c x) - l
                     for k in range(rows):
                         r = rows * c + k
                         g[r] = y0 + cos[k] * y1 + sin[k] * y2 - lower[r]
+                else:       # rolling facets: the rolling rows F_j . (r_a w_a + r_b w_b)
+                    b = pair[c, 1]
+                    ra = body[15 * n_contacts + 2 * c]
+                    rb = body[15 * n_contacts + 2 * c + 1]
+                    o0 = ra * xa3 + rb * x[b + 3]
+                    o1 = ra * xa4 + rb * x[b + 4]
+                    o2 = ra * xa5 + rb * x[b + 5]
+                    f = 15 * c + 3
+                    y3 = body[f] * o0 + body[f + 1] * o1 + body[f + 2] * o2
+                    y4 = body[f + 3] * o0 + body[f + 4] * o1 + body[f + 5] * o2
+                    r = rows * c
+                    for i in range(rows // rolling):
+                        sliding = y0 + cos[i] * y1 + sin[i] * y2
+                        for j in range(rolling):
+                            g[r] = sliding + cos_j[j] * y3 + sin_j[j] * y4 - lower[r]
+                            r += 1
     elif FORM == BODY2:        # 2D (holding the first body's entries here gained nothing)
         for c in prange(n_contacts):
             y0 = -lower[2 * c]
@@ -1037,6 +1187,6 @@ def kernels(ops: tuple, threads: int) -> Kernels:
     """The kernels for operands ops = (rows, block, cols, block_start, col_start, row_start,
     pair, body) on `threads` numba threads (one: the serial variant); the far variant for a
     3D body form of at least FAR_MIN_CONTACTS contacts."""
-    form = form_of(ops[0], ops[6])
+    form = form_of(ops[0], ops[6], ops[7])
     far = form in (BODY3, BODY_FACETS) and past_cache(ops[6])
     return _variant(form, threads > 1, far)

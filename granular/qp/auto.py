@@ -24,8 +24,9 @@ by side (docs/solvers.md, "Choosing a solver" and "What accuracy costs on the sh
   shaken bed's study with rolling friction confirms as its knee (`granular bench accuracy
   --rolling 2e-4`, docs/solvers.md "What accuracy costs with rolling resistance"): only
   there does its packing fraction come within 1e-3 of the reference's (2.5-4.6e-3 off from
-  1e-2 to 1e-4). Clarabel was 6.5x faster on that study's 250 spheres, but on a 500-sphere
-  bed's 60 000 rows some of its steps take 20-30 s (others 1-2 s) against APGD's 3-7 s.
+  1e-2 to 1e-4). Clarabel was 1.4x faster on that study's 250 spheres (6.5x before the
+  dual solver's rolling form), but on a 500-sphere bed's 60 000 rows some of its steps take
+  20-30 s (others 1-2 s) against APGD's 0.5 s median (2.1 s before the rolling form).
 * exact cone (eq. 18), 2D: the same as the polyhedral cone (the 2D exact cone is the
   two-facet polyhedral one).
 * exact cone, 3D: the dual solver at relative tolerance 3e-3 x min(1, h_study / h) unless the

@@ -20,9 +20,11 @@ impulses of eq. 18). A A^T is never formed. Two forms:
   number m for every contact (3D's facets: each contact's m x 12 block is kept as the 3 x 12
   block of [n; mu t1; mu t2] it is made of, _dual_block_kernels.facet_layout): the same
   blocks, each row projected on >= 0 (mu = ORTHANT in the kernels), unscaled, so the iterates
-  are the CSC path's (the same number of rows that are not such facets, rolling facets: the
-  blocks' column-index passes); contacts of different row counts over three (1 and m mixed):
-  A in CSC (_dual_kernels.py).
+  are the CSC path's; 3D rolling facets (m x R rows, effects/rolling.py) the same on the
+  5 x 12 blocks of [n; mu t1; mu t2] and the two rolling rows they are made of
+  (with_rolling_form); the same number of rows that are neither: the blocks' column-index
+  passes; contacts of different row counts over three (1 and m mixed): A in CSC
+  (_dual_kernels.py).
 
 Stopping rule (both forms): the natural-map residual of the original variables
 max_c |(gamma - P_K(gamma - omega g))_c| / omega  (velocity units, omega = 1 / max_i
@@ -221,8 +223,9 @@ def with_body_form(ops, blocks: ContactBlocks):
     """The block passes' operands with the body form of their (scaled) blocks in buffers of
     `blocks`, where every contact has 2 rows on bodies of 3 dofs (2D,
     _dual_block_kernels.body_layout), or 3 rows (body_layout) or m > 3 facet rows of eq. (16)
-    (facet_layout) on bodies of 6 whose blocks are spheres' (3D: then in the sphere form,
-    sphere_layout); else ops unchanged (the column-index passes)."""
+    (facet_layout) or m x R rolling facet rows (rolling_layout, with_rolling_form) on bodies
+    of 6 whose blocks are spheres' (3D: then in the sphere form, sphere_layout); else ops
+    unchanged (the column-index passes)."""
     rows, block, cols, block_start, col_start, row_start = ops[:6]
     contacts = row_start.shape[0] - 1
     pair = blocks.array("pair", 2 * contacts, np.int64).reshape(contacts, 2)
@@ -235,12 +238,34 @@ def with_body_form(ops, blocks: ContactBlocks):
     body = blocks.array("body36", 36 * contacts)        # the 3 x 12 blocks, then their form
     if rows > 3:        # 3D polyhedral facets: the 3 x 12 blocks they are made of
         laid = block_kernels.facet_layout(rows, cols, col_start, block, pair, body)
+        if not laid:
+            return with_rolling_form(ops, blocks, pair, body)
     else:
         laid = block_kernels.body_layout(3, 6, cols, col_start, block, pair, body)
     sphere = blocks.array("body", 15 * contacts)
     if not (laid and block_kernels.sphere_layout(body, pair, sphere)):
         return ops
     return (*ops[:6], pair, sphere)
+
+
+def with_rolling_form(ops, blocks: ContactBlocks, pair, body):
+    """with_body_form for m x R rolling facet rows (effects/rolling.py): R is the first
+    divisor R >= 3 of the rows (m = rows / R >= 3 too) for which every block is C B_c
+    (_dual_block_kernels.rolling_layout), and then the blocks are spheres' (sphere_layout,
+    rolling_form); else ops unchanged. The passes then read 17 numbers a contact instead of
+    the block's m R x 12 (32 x 12 for the default 8 x 4)."""
+    rows, block, cols, block_start, col_start, row_start = ops[:6]
+    contacts = row_start.shape[0] - 1
+    roll = blocks.array("roll", 24 * contacts)
+    for rolling in range(3, rows // 3 + 1):
+        if rows % rolling == 0 and block_kernels.rolling_layout(
+                rows // rolling, rolling, cols, col_start, block, pair, body, roll):
+            sphere = blocks.array("body", 17 * contacts + 1)
+            if block_kernels.sphere_layout(body, pair, sphere) and \
+                    block_kernels.rolling_form(roll, rolling, sphere):
+                return (*ops[:6], pair, sphere)
+            return ops
+    return ops
 
 
 def scale_warm_start(qp, gamma: np.ndarray, x: np.ndarray) -> float:
