@@ -418,8 +418,10 @@ def test_rolling_form_passes_match_the_csc():
     ops = with_body_form((32, b["block"], b["cols"], b["block_start"], b["col_start"],
                           qp.row_start, *bk.NO_BODIES), blocks)
     assert bk.form_of(ops[0], ops[6], ops[7]) == bk.BODY_ROLLING
+    pair = ops[6]
+    assert np.any(pair[:, 1] == pair[:, 0]) and np.any(pair[:, 1] != pair[:, 0])  # walls, pairs
     _assert_passes_match_the_csc(qp, ops)
-    pair, body = np.empty((contacts, 2), np.int64), np.empty(36 * contacts)
+    pair, body = np.empty((contacts, 2), np.int64), np.empty(36 * contacts)   # the refusals'
     roll = np.empty(24 * contacts)
     assert not bk.facet_layout(32, b["cols"], b["col_start"], b["block"], pair, body)
     assert not bk.rolling_layout(4, 8, b["cols"], b["col_start"], b["block"], pair, body, roll)

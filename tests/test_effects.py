@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 import granular.effects._kernels as effect_kernels
+import granular.qp._dual_block_kernels as block_kernels
 from granular.qp._kernels import POLYHEDRAL, EXACT, ROLLING
 from granular.integrate import Simulation
-from granular.qp import QPAssembler
+from granular.qp import QPAssembler, solver_by_name
 from granular.scene import Scene
 
 G = 9.81
@@ -180,8 +181,10 @@ def test_pulled_pair_separates_at_the_set_force(factor, holds):
 
 
 # ---- rolling resistance ----------------------------------------------------------------------
-@pytest.mark.parametrize("dim", [2, 3])
-def test_rolling_ball_decelerates_at_the_analytic_rate(dim):
+@pytest.mark.parametrize("dim,solver", [(2, None), (3, None), (3, "dual")])
+def test_rolling_ball_decelerates_at_the_analytic_rate(dim, solver):
+    """OSQP (Simulation's default) and, in 3D, the dual solver on its rolling form
+    (_dual_block_kernels.rolling_layout)."""
     R, mu_r, v0 = 0.05, 0.002, 1.0
     scene = floor_scene(dim, friction=0.5, rolling_friction=mu_r)
     velocity = np.zeros(dim)
@@ -189,9 +192,12 @@ def test_rolling_ball_decelerates_at_the_analytic_rate(dim):
     spin = [-v0 / R] if dim == 2 else [0.0, v0 / R, 0.0]
     scene.add_body(vertical(dim, R), R, velocity=velocity, angular_velocity=spin)
     model, state = scene.build()
-    sim = Simulation(model, state, step_size=1e-3)
+    chosen = None if solver is None else solver_by_name(solver, 1e-8)
+    sim = Simulation(model, state, step_size=1e-3, solver=chosen)
     assert "rolling" in sim.effects
     sim.run(500)
+    if solver == "dual":     # its rolling form ran
+        assert block_kernels._variant(block_kernels.BODY_ROLLING, False, False).apgd.signatures
     shape = 0.5 if dim == 2 else 0.4       # I / (m R^2)
     expected = v0 - mu_r * G / (R * (1 + shape)) * state.time
     assert state.velocity[0, 0] == pytest.approx(expected, rel=0.01)
