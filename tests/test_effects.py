@@ -206,16 +206,23 @@ def test_rolling_ball_decelerates_at_the_analytic_rate(dim, solver):
     assert -w * R == pytest.approx(state.velocity[0, 0], rel=1e-3)
 
 
+@pytest.mark.parametrize("dim,solver", [(2, None), (3, "dual")])
 @pytest.mark.parametrize("tan_theta,holds", [(0.09, True), (0.11, False)])
-def test_rolling_resistance_holds_a_ball_on_an_incline_below_mu_r_over_r(tan_theta, holds):
+def test_rolling_resistance_holds_a_ball_on_an_incline_below_mu_r_over_r(tan_theta, holds,
+                                                                         dim, solver):
+    """2D on OSQP; 3D on the dual solver's rolling form, the slope along a rolling facet's
+    direction (the floor's tangent t2 = x, qp/_kernels.tangent_basis), where the 3D rolling
+    polygon reaches the full mu_r."""
     R, mu_r = 0.05, 0.005            # holds while tan(theta) <= mu_r / R = 0.1
     theta = np.arctan(tan_theta)
-    scene = Scene(dim=2, gravity=[G * np.sin(theta), -G * np.cos(theta)])
+    down = [G * np.sin(theta)] + [0.0] * (dim - 2)
+    scene = Scene(dim=dim, gravity=[*down, -G * np.cos(theta)])
     scene.add_material("default", friction=0.8, rolling_friction=mu_r)
-    scene.add_plane([0.0, 0.0], [0.0, 1.0])
-    scene.add_body([0.0, R], R)
+    scene.add_plane([0.0] * dim, vertical(dim, 1.0))
+    scene.add_body(vertical(dim, R), R)
     model, state = scene.build()
-    sim = Simulation(model, state, step_size=1e-3)
+    chosen = None if solver is None else solver_by_name(solver, 1e-8)
+    sim = Simulation(model, state, step_size=1e-3, solver=chosen)
     sim.run(300)
     assert (abs(state.velocity[0, 0]) < 1e-4) == holds
 
