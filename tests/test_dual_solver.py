@@ -185,7 +185,6 @@ def test_body_form_passes_match_the_column_passes(dim, dof):
     whole bodies (a group out of order, or 3D's twelve columns read as 2D's groups of three)
     is refused, so those keep the column passes."""
     from granular.qp import _dual_block_kernels as bk
-    from granular.qp._dual_kernels import times_minus, transpose_times_minus
     from granular.qp.blocks import ContactBlocks
     from granular.qp.dual_solver import with_body_form
     qp, warm_x, _, _ = captured_qp(dim, cone="exact", n=120)
@@ -199,20 +198,8 @@ def test_body_form_passes_match_the_column_passes(dim, dof):
     columns = (rows, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start)
     laid = with_body_form((*columns, *bk.NO_BODIES), ContactBlocks())   # 3D: the sphere form
     assert laid[7].shape[0] == {2: 12, 3: 15}[dim] * contacts
-    rng = np.random.default_rng(3)
-    gamma, x = rng.normal(size=qp.n_rows), rng.normal(size=qp.n_vars)
-    results = []
     for ops in ((*columns, *bk.NO_BODIES), laid):
-        out_x, out_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
-        bk.kernels(ops, 1).transpose_times_minus(*ops, gamma, qp.q, out_x, np.empty((1, qp.n_vars)))
-        bk.kernels(ops, 1).times_minus(*ops, x, qp.lower, out_g, np.empty((1, qp.n_vars)))
-        results.append((out_x, out_g))
-    csc_x, csc_g = np.empty(qp.n_vars), np.empty(qp.n_rows)
-    transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q, csc_x)
-    times_minus(qp.col_ptr, qp.row_index, qp.values, x, qp.lower, csc_g)
-    for out_x, out_g in results:
-        assert np.allclose(out_x, csc_x, rtol=0, atol=1e-12 * np.abs(csc_x).max())
-        assert np.allclose(out_g, csc_g, rtol=0, atol=1e-12 * np.abs(csc_g).max())
+        _assert_passes_match_the_csc(qp, ops)
     shuffled = b["cols"].copy()
     shuffled[b["col_start"][5] + 1], shuffled[b["col_start"][5] + 2] = \
         shuffled[b["col_start"][5] + 2], shuffled[b["col_start"][5] + 1]
