@@ -1,5 +1,8 @@
 """granular: nonsmooth granular dynamics by Anitescu's optimization-based time stepping."""
+import hashlib
 import os
+import re
+import shutil
 import sys
 from pathlib import Path
 
@@ -17,10 +20,51 @@ def _numba_cache_directory() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "granular" / "numba"
 
 
+def kernel_sources_digest(package: Path) -> str:
+    """A digest of the package's kernel modules (its *_kernels.py files, the only ones with
+    numba kernels, which import only from each other). numba checks a cached kernel against
+    its own file alone, so a kernel calling a function or reading a constant of another
+    kernel module would load stale from its cache once only that module changed (numba's
+    documented cache limitation); each digest gets a cache directory of its own instead."""
+    digest = hashlib.sha256()
+    for path in sorted(package.rglob("*_kernels.py")):
+        digest.update(path.relative_to(package).as_posix().encode() + b"\0")
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+KEPT_KERNEL_CACHES = 4      # the most recently used digests' cache directories kept
+_DIGEST_NAME = re.compile(r"[0-9a-f]{16}")
+
+
+def prune_kernel_caches(base: Path, current: Path, keep: int = KEPT_KERNEL_CACHES) -> None:
+    """Remove the digest directories under `base` past the `keep` most recently used (by
+    their modification time, which each import of granular touches), so that every edit of a
+    kernel module does not leave a full cache behind; `current` and other entries stay."""
+    digests = [p for p in base.iterdir() if p.is_dir() and _DIGEST_NAME.fullmatch(p.name)
+               and p != current]
+    digests.sort(key=lambda p: p.stat().st_mtime, reverse=True)
+    for stale in digests[keep - 1:]:
+        shutil.rmtree(stale, ignore_errors=True)
+
+
+def _kernel_cache_directory() -> Path:
+    """This version's kernel cache: the user's cache directory / the kernels' digest."""
+    base = _numba_cache_directory()
+    directory = base / kernel_sources_digest(Path(__file__).parent)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        os.utime(directory)
+        prune_kernel_caches(base, directory)
+    except OSError:     # no cache directory to be had: numba meets that as before
+        pass
+    return directory
+
+
 # before any kernel module is imported: numba picks a kernel's cache location when it is
 # decorated; a NUMBA_CACHE_DIR the user set wins
 if not os.environ.get("NUMBA_CACHE_DIR"):
-    os.environ["NUMBA_CACHE_DIR"] = str(_numba_cache_directory())
+    os.environ["NUMBA_CACHE_DIR"] = str(_kernel_cache_directory())
     if "numba" in sys.modules:      # imported before us: its config has already read the env
         sys.modules["numba"].config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
 

@@ -10,6 +10,7 @@ Mesa driver (Debian/Ubuntu: libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri) or an X
 """
 from __future__ import annotations
 
+import importlib
 import os
 import subprocess
 import sys
@@ -45,7 +46,7 @@ def pyvista_problem() -> str | None:
     """Why pyvista cannot render off screen here (NOT_INSTALLED or NO_GL), None when it can;
     probed in a child process (a missing GL library can abort the process, not raise)."""
     try:
-        import pyvista  # noqa: F401
+        importlib.import_module("pyvista")
     except ImportError:
         return NOT_INSTALLED
     _headless_environment()
