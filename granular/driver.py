@@ -47,9 +47,25 @@ class OutputError(OSError):
     trajectory.h5 is not marked complete."""
 
 
+def resolved_cone(run: dict, model) -> str:
+    """run.cone, 'auto' resolved: the exact cone (eq. 18) in 3D unless rolling resistance is
+    on (its rows are polyhedral, effects/rolling.py) or the solver is OSQP (polyhedral only);
+    else the polyhedral one (eq. 16; in 2D the two are the same). On a 3D shaken bed of 1000
+    spheres the 8 facets took 465 ms a step on `auto` (1e-5, a median of 3090 iterations),
+    the exact cone 6.8 ms (its knee 3e-3, 52 iterations): docs/solvers.md, "Choosing a
+    solver"."""
+    if run["cone"] != "auto":
+        return run["cone"]
+    exact = model.dim == 3 and run["solver"]["name"] != "osqp" \
+        and not RollingResistance.wanted(model)
+    return "exact" if exact else "polyhedral"
+
+
 def make_simulation(config: dict, model, state, comm=None) -> Simulation:
     """The run's stepper; comm: the ranks of a run over MPI, which share one simulation
-    (parallel/stepper.py's DistributedSimulation, the same interface)."""
+    (parallel/stepper.py's DistributedSimulation, the same interface). run.cone 'auto' is
+    resolved in config (resolved_cone), so that config.yaml says which cone the run solves."""
+    config["run"]["cone"] = resolved_cone(config["run"], model)
     if comm is not None:
         from .parallel.run import make_distributed
         return make_distributed(comm, config, model, state)

@@ -52,6 +52,38 @@ def trajectories(out):
                                      "orientation")}, f["steps/iterations"][:]
 
 
+def _ball_config(dim, **run):
+    """Two balls on a floor, 3D or 2D."""
+    at = [0.05] * (dim - 1)
+    return {"dim": dim, "materials": [{"name": "default", "friction": 0.5,
+                                       "rolling_friction": run.pop("rolling", 0.0)}],
+            "bodies": [{"kind": "single", "position": at + [0.01], "radius": 0.01},
+                       {"kind": "single", "position": at + [0.031], "radius": 0.01}],
+            "container": {"kind": "box", "lower": [0.0] * dim, "upper": [0.1] * dim},
+            "run": {"step_size": 1e-3, "duration": 0.01, **run},
+            "output": {"vtk": False, "plots": False}}
+
+
+@pytest.mark.parametrize("dim, run, cone", [
+    (3, {}, "exact"),                                      # 3D: the exact cone's cheap steps
+    (3, {"rolling": 1e-4}, "polyhedral"),                  # rolling rows are facets
+    (3, {"solver": {"name": "osqp"}}, "polyhedral"),       # OSQP solves facets only
+    (3, {"cone": "polyhedral"}, "polyhedral"),             # a cone given is kept
+    (2, {}, "polyhedral"),                                 # 2D: the same cone either way
+])
+def test_the_cone_auto_takes_is_the_one_the_run_solves_and_records(tmp_path, dim, run, cone):
+    out = driver.run(_ball_config(dim, **run), tmp_path / "run", quiet=True)
+    recorded = yaml.safe_load((out / "config.yaml").read_text())["run"]["cone"]
+    assert recorded == cone
+    with h5py.File(out / "trajectory.h5") as f:
+        rows, contacts = f["steps/rows"][:], f["steps/contacts"][:]
+    # rows a contact: the exact cone 3, the 8 facets 8 (x 4 rolling rows), 2D's two facets 2
+    per_contact = 2 if dim == 2 else 3 if cone == "exact" else 32 if "rolling" in run else 8
+    assert np.all(contacts == 2) and np.all(rows == per_contact * contacts)
+    # the recorded config resumes as the same run
+    driver.resume(out, quiet=True, overrides=["run.duration=0.012"])
+
+
 def test_resume_from_a_checkpoint_equals_the_uninterrupted_run(tmp_path, monkeypatch):
     reference = driver.run(small_config(), tmp_path / "whole", quiet=True)
     # frames every 5 steps, a checkpoint every 2 frames: step 30 is frame 6, checkpointed

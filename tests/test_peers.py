@@ -45,7 +45,9 @@ def settle_config():
                              size=dict(distribution="uniform", min=0.0045, max=0.005),
                              region=dict(lower=[0.0, 0.0, 0.0], upper=[0.05, 0.05, 0.12]))],
                 container=dict(kind="box", lower=[0.0, 0.0, 0.0], upper=[0.05, 0.05, 0.2]),
-                run=dict(step_size=0.001, duration=0.4, cone_facets=4,
+                # the 4-facet cone: on the exact one (auto's in 3D) granular reads 0.512,
+                # 0.021 below YADE (0.5122 against 0.5139 on the facets)
+                run=dict(step_size=0.001, duration=0.4, cone="polyhedral", cone_facets=4,
                          solver=dict(tolerance=1e-4)),
                 output=dict(frame_interval=0.01, vtk=False))
 

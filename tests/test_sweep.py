@@ -158,3 +158,12 @@ def test_mpiexec_without_mpi4py_is_refused_before_any_run(tmp_path, monkeypatch)
                                           r"pip install \"granular\[mpi\]\""):
         run_sweep(path, tmp_path / "out")
     assert not (tmp_path / "out" / "point_0000").exists()
+
+
+def test_a_key_the_run_resolves_matches_its_resolution_and_nothing_else():
+    from granular.parallel.sweep import _differences
+    stored = {"run": {"cone": "exact", "epsilon": 0.002, "step_size": 0.01}}
+    asked = {"run": {"cone": "auto", "epsilon": None, "step_size": 0.01}}
+    assert _differences(asked, stored) == []
+    asked["run"]["cone"] = "polyhedral"     # a cone given must be the one the run took
+    assert _differences(asked, stored) == [("run.cone", "polyhedral", "exact")]

@@ -91,14 +91,19 @@ def _overrides(fixed, point) -> list[str]:
                           .replace("\n...", "") for key, value in point.items()]
 
 
+# keys a run resolves from its scene and records in config.yaml, with the value that asks
+# for that (driver.run: epsilon from the radii; driver.resolved_cone)
+RESOLVED_BY_THE_RUN = {"run.epsilon": None, "run.cone": "auto"}
+
+
 def _differences(requested, stored, prefix="") -> list[tuple[str, object, object]]:
     """(key, requested value, stored value) for every key where two resolved configs differ;
-    a run.epsilon left to its default matches the one the run resolved."""
+    a key of RESOLVED_BY_THE_RUN left to be resolved matches the value the run resolved."""
     if isinstance(requested, dict) and isinstance(stored, dict):
         found = []
         for key in dict.fromkeys([*requested, *stored]):
             path = f"{prefix}.{key}" if prefix else str(key)
-            if path == "run.epsilon" and requested.get(key) is None:
+            if path in RESOLVED_BY_THE_RUN and requested.get(key) == RESOLVED_BY_THE_RUN[path]:
                 continue
             found += _differences(requested.get(key), stored.get(key), path)
         return found
