@@ -60,6 +60,14 @@ class Walls:
         return sine | np.any(self.velocity != 0.0, axis=1) | np.array(
             [p is not None for p in self.path], bool).reshape(sine.shape)
 
+    def cycle_periods(self) -> np.ndarray:
+        """(W,) [s] each plane's period of its sinusoid or tap cycle (1 / frequency + pause),
+        0 for a plane without one (static, or piston motion only)."""
+        shakes = np.any(self.amplitude != 0.0, axis=1) & (self.frequency > 0.0)
+        period = np.divide(1.0, self.frequency, out=np.zeros_like(self.frequency),
+                           where=shakes)
+        return np.where(shakes, period + self.pause, 0.0)
+
     def points_at(self, t: float) -> np.ndarray:
         tau = t - self.start
         period = np.divide(1.0, self.frequency, out=np.zeros_like(self.frequency),

@@ -230,8 +230,15 @@ def kinetic_energy(trajectory: Trajectory) -> tuple[np.ndarray, np.ndarray]:
 
 
 def shake_period(trajectory: Trajectory) -> float | None:
-    """The period [s] of the floor's motion (dominant frequency of its height over the
-    frames), None when the floor does not move or there are too few frames."""
+    """The period [s] of the floor's drive, None when the floor has none: as the run
+    recorded it (Trajectory.wall_period), else the dominant frequency of the floor's height
+    over the frames (None too with few frames). Only the recorded one holds where the
+    frames outpace the drive: frames 0.05 s apart read a 12 Hz shake as the 8 Hz alias."""
+    recorded = trajectory.wall_period
+    if recorded is not None and recorded.size:
+        upward = trajectory.wall_normal[:, -1] > UPWARD
+        driven = recorded[upward][recorded[upward] > 0.0]
+        return float(driven.max()) if driven.size else None
     floor = floor_height(trajectory)
     if trajectory.frame_count < 8 or np.ptp(floor) <= 1e-12 * max(1.0, np.abs(floor).max()):
         return None
@@ -266,6 +273,9 @@ def running_mean(values: np.ndarray, time: np.ndarray, window: float | None) -> 
     kernel = np.ones(n + 1 - n % 2)
     if n % 2 == 0:
         kernel[[0, -1]] = 0.5
-    total = np.convolve(values, kernel, mode="same")
-    count = np.convolve(np.ones_like(values), kernel, mode="same")
+    # the centred part of the full convolution: mode="same" returns the kernel's length
+    # where the window outlasts the record (a 2 s shake over 0.3 s of frames)
+    centred = slice((kernel.size - 1) // 2, (kernel.size - 1) // 2 + values.size)
+    total = np.convolve(values, kernel)[centred]
+    count = np.convolve(np.ones_like(values), kernel)[centred]
     return total / count

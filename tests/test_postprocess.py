@@ -123,6 +123,54 @@ def test_rise_time_is_read_from_the_mean_over_a_drive_period(rising_run):
     assert unsmoothed == pytest.approx(first, abs=1e-3)
 
 
+def test_the_drive_period_is_the_recorded_one_where_frames_outpace_the_drive(tmp_path):
+    """Frames 0.15 s apart of a 5 Hz shake (6.7 frames a second, under the 10 that the
+    frames' own spectrum needs) read as a 1.7 Hz alias: the run records its drive's period,
+    and the shakes counted and the means over a shake take that one."""
+    from granular import driver
+    from scenes import shaken_box_config
+    config = shaken_box_config()
+    config["run"]["duration"] = 1.5
+    config["output"]["frame_interval"] = 0.15
+    out = driver.run(config, tmp_path / "run", quiet=True)
+    t = pp.load_trajectory(out)
+    assert shake_period(t) == pytest.approx(0.2, rel=1e-12)
+    t.wall_period = None                   # as a file that does not record it reads
+    assert shake_period(t) != pytest.approx(0.2, rel=0.1)
+    config["output"]["frame_interval"] = 0.025     # frames fine enough for the spectrum
+    fine = pp.load_trajectory(driver.run(config, tmp_path / "fine", quiet=True))
+    fine.wall_period = None
+    assert shake_period(fine) == pytest.approx(0.2, rel=0.02)
+
+
+def test_a_mean_over_a_shake_longer_than_the_record_is_the_record_mean():
+    """0.3 s of frames of a 2 s shake (a short run of the 2D Brazil nut): each frame's mean
+    over the shake is the whole record's, one value a frame."""
+    from granular.observables import running_mean
+    time = np.arange(21) * 0.015
+    values = np.sin(7.0 * time)
+    np.testing.assert_allclose(running_mean(values, time, 2.0), values.mean())
+    time = np.arange(200) * 0.1                  # 20 frames a period: a sine averages to 0
+    mean = running_mean(np.sin(np.pi * time), time, 2.0)
+    assert mean.shape == time.shape and np.abs(mean[10:-10]).max() < 1e-12
+
+
+def test_a_drive_period_is_the_sine_period_plus_the_pause():
+    from granular import Scene
+    for pause, horizontal in ((0.0, False), (0.3, False), (0.0, True)):
+        scene = Scene(dim=2)
+        amplitude = [0.01, 0.0] if horizontal else [0.0, 0.01]
+        scene.add_box([0, 0], [1, 1], open_top=True, amplitude=amplitude, frequency=4.0,
+                      pause=pause)
+        scene.add_body([0.5, 0.5], 0.1)
+        walls = scene.build()[0].walls
+        np.testing.assert_allclose(walls.cycle_periods(), 0.25 + pause)
+    scene = Scene(dim=2)
+    scene.add_box([0, 0], [1, 1], open_top=True)          # static: no period
+    scene.add_body([0.5, 0.5], 0.1)
+    assert not np.any(scene.build()[0].walls.cycle_periods())
+
+
 def test_a_large_intruder_level_with_the_surface_has_surfaced(rising_run):
     """The old criterion (intruder centre at the bed's 90 % centre height, 9.5) misses a large
     intruder whose top is level with the top layer while its centre is lower: r = 2.5 with

@@ -66,7 +66,8 @@ class _Model:
     mass = np.ones(400)
     material = np.zeros(400, dtype=np.int64)
     material_names = ["default"]
-    walls = SimpleNamespace(count=3, normal=np.eye(2)[[1, 0, 0]], group=["floor"] * 3)
+    walls = SimpleNamespace(count=3, normal=np.eye(2)[[1, 0, 0]], group=["floor"] * 3,
+                            cycle_periods=lambda: np.zeros(3))
 
 
 def _frame(k: int):

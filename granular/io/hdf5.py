@@ -180,6 +180,9 @@ class TrajectoryWriter:
         walls = f.create_group("walls")
         walls.create_dataset("normal", data=model.walls.normal.reshape(w, dim))
         walls.create_dataset("group", data=np.array(model.walls.group, dtype="S"))
+        # the drive's period, which frames a drive outpaces cannot tell (observables.
+        # shake_period)
+        walls.create_dataset("period", data=model.walls.cycle_periods())
         grow("walls/point", (w, dim))
         for name in _STEP_COLUMNS:
             grow(f"steps/{name}", (), f"S{STATUS_BYTES}" if name == "status" else "f8")
@@ -311,6 +314,9 @@ class Trajectory:
     wall_normal: np.ndarray          # (W, dim)
     wall_group: list[str]            # (W,)
     steps: dict[str, np.ndarray] = field(default_factory=dict)
+    # (W,) [s] each wall's drive period (Walls.cycle_periods; 0: none), None where the file
+    # does not say (written before it was recorded, or by another program)
+    wall_period: np.ndarray | None = None
     path: Path | None = None
 
     @property
@@ -389,8 +395,11 @@ def read_trajectory(path) -> Trajectory:
             if wall_point.ndim == 2:        # static walls stored once
                 wall_point = np.broadcast_to(wall_point, (frames,) + wall_point.shape).copy()
             wall_group = _wall_groups(walls, wall_normal.shape[0])
+            wall_period = np.asarray(walls["period"][()], dtype=float) \
+                if "period" in walls else None
         else:
             wall_normal, wall_point, wall_group = np.zeros((0, dim)), np.zeros((frames, 0, dim)), []
+            wall_period = None
         steps = {}
         if "steps" in f:
             for key, dataset in f["steps"].items():
@@ -403,4 +412,4 @@ def read_trajectory(path) -> Trajectory:
             radius=np.asarray(f["radius"][()], dtype=float),
             mass=np.asarray(f["mass"][()], dtype=float) if "mass" in f else np.ones(body_count),
             wall_point=wall_point, wall_normal=wall_normal, wall_group=wall_group,
-            steps=steps, path=path)
+            steps=steps, path=path, wall_period=wall_period)
