@@ -60,18 +60,20 @@ class Walls:
         return sine | np.any(self.velocity != 0.0, axis=1) | np.array(
             [p is not None for p in self.path], bool).reshape(sine.shape)
 
+    def _sine_periods(self) -> np.ndarray:
+        """(W,) 1 / frequency, 0 where the frequency is."""
+        return np.divide(1.0, self.frequency, out=np.zeros_like(self.frequency),
+                         where=self.frequency > 0)
+
     def cycle_periods(self) -> np.ndarray:
         """(W,) [s] each plane's period of its sinusoid or tap cycle (1 / frequency + pause),
         0 for a plane without one (static, or piston motion only)."""
         shakes = np.any(self.amplitude != 0.0, axis=1) & (self.frequency > 0.0)
-        period = np.divide(1.0, self.frequency, out=np.zeros_like(self.frequency),
-                           where=shakes)
-        return np.where(shakes, period + self.pause, 0.0)
+        return np.where(shakes, self._sine_periods() + self.pause, 0.0)
 
     def points_at(self, t: float) -> np.ndarray:
         tau = t - self.start
-        period = np.divide(1.0, self.frequency, out=np.zeros_like(self.frequency),
-                           where=self.frequency > 0)
+        period = self._sine_periods()
         cycle = period + self.pause
         tapping = self.pause > 0
         tau_in_cycle = np.where(tapping, np.mod(tau, np.where(tapping, cycle, 1.0)), tau)
