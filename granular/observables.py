@@ -236,8 +236,8 @@ def shake_period(trajectory: Trajectory) -> float | None:
     frames outpace the drive: frames 0.05 s apart read a 12 Hz shake as the 8 Hz alias."""
     recorded = trajectory.wall_period
     if recorded is not None and recorded.size:
-        upward = trajectory.wall_normal[:, -1] > UPWARD
-        driven = recorded[upward][recorded[upward] > 0.0]
+        floors = recorded[trajectory.wall_normal[:, -1] > UPWARD]
+        driven = floors[floors > 0.0]
         return float(driven.max()) if driven.size else None
     floor = floor_height(trajectory)
     if trajectory.frame_count < 8 or np.ptp(floor) <= 1e-12 * max(1.0, np.abs(floor).max()):

@@ -52,11 +52,11 @@ def trajectories(out):
                                      "orientation")}, f["steps/iterations"][:]
 
 
-def _ball_config(dim, **run):
-    """Two balls on a floor, 3D or 2D."""
+def _ball_config(dim, rolling=0.0, **run):
+    """Two balls on a floor, 3D or 2D; rolling: their mu_r, run: the run section's keys."""
     at = [0.05] * (dim - 1)
     return {"dim": dim, "materials": [{"name": "default", "friction": 0.5,
-                                       "rolling_friction": run.pop("rolling", 0.0)}],
+                                       "rolling_friction": rolling}],
             "bodies": [{"kind": "single", "position": at + [0.01], "radius": 0.01},
                        {"kind": "single", "position": at + [0.031], "radius": 0.01}],
             "container": {"kind": "box", "lower": [0.0] * dim, "upper": [0.1] * dim},
