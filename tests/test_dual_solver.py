@@ -611,7 +611,7 @@ def test_config_friction_tolerance_reaches_the_solver_and_auto_takes_3x_on_3d_co
         return make_simulation(config, model, state).solver.settings
 
     knee = settings(_friction_config("auto"))
-    assert knee.tolerance == pytest.approx(auto.EXACT_3D_TOLERANCE / 3)     # h = 10 ms
+    assert knee.tolerance == pytest.approx(auto.TOLERANCE_3D / 3)     # h = 10 ms
     assert knee.friction_tolerance == pytest.approx(3 * knee.tolerance)
     given = settings(_friction_config("auto", tolerance=1e-4))
     assert given.friction_tolerance == pytest.approx(3e-4)

@@ -376,22 +376,25 @@ def test_scaled_warm_start_minimises_the_dual_objective():
 
 def test_auto_picks_a_real_solver_and_config_defaults_keep_the_solvers_own():
     """run.solver.name defaults to auto; auto returns a real solver chosen by dimension and
-    cone; a null tolerance or iteration limit leaves the chosen solver's own default. On the
-    3D exact cone its tolerance is the shaken-bed knee at that study's step, tighter in
-    proportion for longer steps (the run's step size reaches it from the config)."""
+    cone; a null tolerance or iteration limit leaves the chosen solver's own default. In 3D,
+    on either cone, its tolerance is the shaken-bed knee at that study's step, tighter in
+    proportion for longer steps (the run's step size reaches it from the config); in 2D and
+    with 3D rolling resistance the dual solver's own 1e-5."""
     from granular.config.loader import load_config
     from granular.driver import make_simulation
     from granular.qp import DualSolver, GaussSeidelSettings, solver_by_name
     exact_3d = solver_by_name("auto", dim=3, cone="exact")
     assert exact_3d.name == "dual" and exact_3d.settings.tolerance == 3e-3
     from granular.bench.step import SHAKEN_BED_STEP
-    from granular.qp.auto import EXACT_3D_STEP
-    assert EXACT_3D_STEP == SHAKEN_BED_STEP       # the knee's step is the study's
-    for h, tolerance in ((1e-3, 3e-3), (1 / 300, 3e-3), (1 / 150, 1.5e-3), (1e-2, 1e-3)):
-        chosen = solver_by_name("auto", dim=3, cone="exact", step_size=h)
-        assert chosen.settings.tolerance == pytest.approx(tolerance, rel=1e-12)
+    from granular.qp.auto import STEP_3D
+    assert STEP_3D == SHAKEN_BED_STEP       # the knee's step is the study's
+    for cone in ("exact", "polyhedral"):
+        for h, tolerance in ((1e-3, 3e-3), (1 / 300, 3e-3), (1 / 150, 1.5e-3), (1e-2, 1e-3)):
+            chosen = solver_by_name("auto", dim=3, cone=cone, step_size=h)
+            assert chosen.name == "dual"
+            assert chosen.settings.tolerance == pytest.approx(tolerance, rel=1e-12)
     assert solver_by_name("auto", dim=3, cone="exact", tolerance=1e-5).settings.tolerance == 1e-5
-    for dim, cone in ((3, "polyhedral"), (2, "exact"), (2, "polyhedral")):
+    for dim, cone in ((2, "exact"), (2, "polyhedral")):
         chosen = solver_by_name("auto", dim=dim, cone=cone)
         assert chosen.name == "dual" and chosen.settings.tolerance == 1e-5
     with pytest.raises(ValueError, match="give dim"):

@@ -13,7 +13,8 @@ stops at a relative natural-map residual (dual, interior_point, gauss_seidel: qp
 promises velocities to tolerance x v_ref, v_ref the step's reference speed (the largest
 bound or free-flight approach speed of its rows), so `speed_error(sim, v_ref)` adds that to
 the bound, and h x that per step to a position bound. The accuracy bounds thus stay as tight
-as they were for OSQP.
+as they were for OSQP. Where a 3D pile's rows include contacts not yet touching, their
+bounds (gap / h, up to the reach / h: `reach_speed`) are its largest, and set v_ref.
 
 The Painleve rod with mu = 5/3 starting in contact is tests/test_paper.py
 (test_painleve_rod_high_friction_stays_bounded_and_every_step_is_solved and the sweep over
@@ -89,6 +90,13 @@ def speed_error(sim, v_ref: float) -> float:
         return 0.0
     solver = getattr(sim.solver, "inner", sim.solver)      # under the Coulomb fixed point
     return float(solver.settings.tolerance) * v_ref
+
+
+def reach_speed(history, h: float) -> float:
+    """The largest bound a step's rows can have, gap / h of a contact eps-active at the
+    step's largest reach (eq. 16): in a pile the largest bound, and so the reference speed a
+    relative tolerance is measured against (qp/dual_solver.py: v_ref = max |l|, ...)."""
+    return max(s.largest_reach for s in history) / h
 
 
 def fall_speed(state) -> float:
@@ -281,7 +289,8 @@ def test_dense_pile_mu_1_settles_then_shaken(full_size):
            max_speed_shaken=speed, wall_peak_speed=wall_speed,
            penetration_m=float(-min(min_gap(history), 0.0)),
            max_iterations=max(s.iterations for s in history))
-    assert min_gap(history) > -1e-6 * r * 100 - h * speed_error(sim, wall_speed + G * h)
+    v_ref = max(wall_speed + G * h, reach_speed(history, h))
+    assert min_gap(history) > -1e-6 * r * 100 - h * speed_error(sim, v_ref)
     assert speed < 3 * wall_speed + G * shaking * h
 
 
@@ -290,6 +299,7 @@ def test_zero_friction_pile_settles_with_one_row_per_contact():
     sim = Simulation(model, state, 1e-3)
     v_ref = fall_speed(state)
     history = run_checked(sim, 200)
+    v_ref = max(v_ref, reach_speed(history, 1e-3))
     assert all(s.rows == s.contacts for s in history)
     assert min_gap(history) > -1e-7 - 1e-3 * speed_error(sim, v_ref)
     energy = sim.kinetic_energy()
