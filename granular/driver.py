@@ -51,9 +51,8 @@ def resolved_cone(run: dict, model) -> str:
     """run.cone, 'auto' resolved: the exact cone (eq. 18) in 3D unless rolling resistance is
     on (its rows are polyhedral, effects/rolling.py) or the solver is OSQP (polyhedral only);
     else the polyhedral one (eq. 16; in 2D the two are the same). On a 3D shaken bed of 1000
-    spheres the 8 facets took 465 ms a step on `auto` (1e-5, a median of 3090 iterations),
-    the exact cone 6.8 ms (its knee 3e-3, 52 iterations): docs/solvers.md, "Choosing a
-    solver"."""
+    spheres on `auto` the 8 facets take 28 ms a step (a median of 98 iterations), the exact
+    cone 5.5 ms (52), both at the bed's knee 3e-3: docs/solvers.md, "Choosing a solver"."""
     if run["cone"] != "auto":
         return run["cone"]
     exact = model.dim == 3 and run["solver"]["name"] != "osqp" \

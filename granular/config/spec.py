@@ -148,10 +148,11 @@ SETTLE = Section("settle", "A first phase with the drive off, for poured or loos
 
 SOLVER = Section("solver", "The QP solver of eq. (16) (docs/solvers.md). Each solver has its "
                  "own tolerance, iteration limit and retry; null keeps the solver's own.", [
-    Field("name", "choice", "auto: chosen by dimension and cone (the dual solver; on the 3D exact cone at "
-          "its measured knee unless a tolerance is set: 3e-3 x min(1, (1/300 s) / run.step_size), "
-          "1e-3 at h = 10 ms, its friction rows at 3x that; Clarabel for 2D rolling "
-          "resistance, 2-4x faster there; qp/auto.py); gauss_seidel: "
+    Field("name", "choice", "auto: chosen by dimension and effects (the dual solver; in 3D, "
+          "either cone, at the shaken bed's measured knee unless a tolerance is set: 3e-3 x "
+          "min(1, (1/300 s) / run.step_size), 1e-3 at h = 10 ms, on the exact cone its "
+          "friction rows at 3x that; 1e-5 in 2D and with rolling resistance in 3D; Clarabel "
+          "for 2D rolling resistance, 2-4x faster there; qp/auto.py); gauss_seidel: "
           "projected Gauss-Seidel with exact local solves (eq. 16 or 18); dual: matrix-free "
           "accelerated projected gradient on the dual (eq. 16 or 18); osqp: OSQP on the "
           "polyhedral QP (eq. 16); clarabel: "
@@ -209,7 +210,8 @@ RUN = Section("run", "Time stepping.", [
           "(the circular cone of eq. 18; any solver but osqp) or auto: exact in 3D unless "
           "rolling resistance is on (its rows are polyhedral) or the solver is osqp, else "
           "polyhedral (in 2D the two are the same); config.yaml of the run records the one "
-          "taken. On a shaken 3D bed the exact cone's steps were 68x cheaper on auto",
+          "taken. On a shaken 3D bed the exact cone's steps are 5x cheaper on auto than "
+          "the 8 facets' (both at the bed's knee)",
           "auto", choices=("auto", "polyhedral", "exact")),
     Field("friction_model", "choice", "friction law: ccp (the cone complementarity problem of "
           "the paper as it is, which lifts a sliding contact by h mu times its slip speed) or coulomb "
