@@ -35,6 +35,7 @@ from .io.step_log import StepLog
 from .observables import has_intruder
 from .parallel.run import world
 from .qp import check_threads, solver_by_name
+from .qp.auto import auto_cone
 from .scene.from_config import build_scene
 
 
@@ -48,16 +49,10 @@ class OutputError(OSError):
 
 
 def resolved_cone(run: dict, model) -> str:
-    """run.cone, 'auto' resolved: the exact cone (eq. 18) in 3D unless rolling resistance is
-    on (its rows are polyhedral, effects/rolling.py) or the solver is OSQP (polyhedral only);
-    else the polyhedral one (eq. 16; in 2D the two are the same). On a 3D shaken bed of 1000
-    spheres on `auto` the 8 facets take 28 ms a step (a median of 98 iterations), the exact
-    cone 5.5 ms (52), both at the bed's knee 3e-3: docs/solvers.md, "Choosing a solver"."""
+    """run.cone, 'auto' resolved for the run's solver and effects (qp/auto.py's auto_cone)."""
     if run["cone"] != "auto":
         return run["cone"]
-    exact = model.dim == 3 and run["solver"]["name"] != "osqp" \
-        and not RollingResistance.wanted(model)
-    return "exact" if exact else "polyhedral"
+    return auto_cone(model.dim, run["solver"]["name"], RollingResistance.wanted(model))
 
 
 def make_simulation(config: dict, model, state, comm=None) -> Simulation:

@@ -84,6 +84,33 @@ def test_the_cone_auto_takes_is_the_one_the_run_solves_and_records(tmp_path, dim
     driver.resume(out, quiet=True, overrides=["run.duration=0.012"])
 
 
+@pytest.mark.parametrize("dim, rolling, solver, cone, chosen, tolerance, per_contact", [
+    (3, 0.0, "auto", "exact", "dual", auto.TOLERANCE_3D, 3),
+    (3, 0.0, None, "polyhedral", "osqp", None, 8),         # Simulation's default: OSQP
+    (3, 0.0, "osqp", "polyhedral", "osqp", None, 8),
+    (3, 0.0, "clarabel", "exact", "clarabel", None, 3),
+    (3, 1e-4, "auto", "polyhedral", "dual", auto.TOLERANCE, 32),
+    (2, 0.0, "auto", "polyhedral", "dual", auto.TOLERANCE, 2),
+])
+def test_the_python_api_takes_solver_names_and_the_cone_auto_as_a_config_does(
+        dim, rolling, solver, cone, chosen, tolerance, per_contact):
+    """Simulation(solver=NAME, cone="auto"): the solver by name (auto at its knee for the
+    scene and step), the cone by the config's rule; the settings hold the resolved cone."""
+    from granular import Simulation
+    from granular.scene.from_config import build_scene
+    from granular.config import load_config
+    model, state = build_scene(load_config(_ball_config(dim, rolling))).build()
+    sim = Simulation(model, state, 1e-3, solver=solver, cone="auto")
+    assert sim.settings.cone == cone and sim.solver.name == chosen
+    if tolerance is not None:
+        assert sim.solver.settings.tolerance == pytest.approx(tolerance)
+    sim.run(3)
+    last = sim.history[-1]
+    assert last.solved and last.contacts == 2 and last.rows == per_contact * last.contacts
+    with pytest.raises(ValueError, match="unknown solver 'nope'; one of: auto, osqp"):
+        Simulation(model, state, 1e-3, solver="nope")
+
+
 def test_resume_from_a_checkpoint_equals_the_uninterrupted_run(tmp_path, monkeypatch):
     reference = driver.run(small_config(), tmp_path / "whole", quiet=True)
     # frames every 5 steps, a checkpoint every 2 frames: step 30 is frame 6, checkpointed

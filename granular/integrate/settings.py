@@ -15,7 +15,8 @@ class StepSettings:
     epsilon: the eps-active margin of eq. (15) [m]; None: a quarter of the median radius.
 
     cone: 'polyhedral' (eq. 16, cone_facets rows per frictional contact in 3D, the exact 2 in
-    2D) or 'exact' (eq. 18, rows [n; t1; t2]; a solver with "exact" in its `cones`).
+    2D) or 'exact' (eq. 18, rows [n; t1; t2]; a solver with "exact" in its `cones`); 'auto'
+    is resolved by the Simulation for its scene and solver (qp/auto.py's auto_cone).
     rolling_facets: rolling-cone generators per contact in 3D (effects/rolling.py).
 
     max_recovery_speed: caps the -Phi/h term of penetrating contacts (eq. 16 bounds), so an

@@ -12,7 +12,9 @@ from ..effects import HOOKS, StepContext, effects_for
 from ..effects.coulomb import CoulombFixedPoint
 from ..model import SPEED_LIMIT
 from ..neighbor import CellList
-from ..qp import QPAssembler, OSQPSolver
+from ..effects.rolling import RollingResistance
+from ..qp import QPAssembler, OSQPSolver, solver_by_name
+from ..qp.auto import auto_cone
 from ..qp import _kernels as qp_kernels
 from ..qp.assembly import sliding_facets
 from ..qp.solver import Solver, SolveStatus
@@ -130,7 +132,11 @@ class Simulation:
 
     The stepper's settings are a StepSettings (integrate/settings.py): given whole
     (settings=), or as its fields: Simulation(model, state, 1e-3, epsilon=5e-4, cone="exact").
-    solver: a Solver (qp/solver.py); default `default_solver` (OSQPSolver()).
+    solver: a Solver (qp/solver.py), or a registered name ("auto", "dual", ...: qp.
+    solver_by_name, at its own tolerance, `auto` at its knee for the scene and step);
+    default `default_solver` (OSQPSolver()). cone="auto": the one `auto_cone` picks for the
+    scene's dimension and effects and that solver (qp/auto.py), as a config's `run.cone:
+    auto` does; the resolved cone is the one in `settings`.
     """
 
     @staticmethod
@@ -149,6 +155,13 @@ class Simulation:
                             "not both")
         if settings.epsilon is None:
             settings = replace(settings, epsilon=self._default_epsilon(model))
+        rolling = RollingResistance.wanted(model)
+        if settings.cone == "auto":
+            name = solver if isinstance(solver, str) else getattr(solver, "name", "osqp")
+            settings = replace(settings, cone=auto_cone(model.dim, name, rolling))
+        if isinstance(solver, str):
+            solver = solver_by_name(solver, dim=model.dim, cone=settings.cone,
+                                    step_size=settings.step_size, rolling=rolling)
         self.model = model
         self.state = state
         self.settings = settings

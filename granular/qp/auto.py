@@ -71,6 +71,17 @@ TOLERANCE = 1e-5
 EXACT_3D_FRICTION_FACTOR = 3.0
 
 
+def auto_cone(dim: int, solver_name: str | None, rolling: bool = False) -> str:
+    """The cone `cone: auto` stands for: the exact one (eq. 18) in 3D unless rolling
+    resistance is on (its rows are polyhedral, effects/rolling.py) or the solver is OSQP
+    (polyhedral only); else the polyhedral one (eq. 16; in 2D the two are the same). On a 3D
+    shaken bed of 1000 spheres on `auto` the 8 facets take 28 ms a step (a median of 98
+    iterations), the exact cone 5.5 ms (52), both at the bed's knee 3e-3: docs/solvers.md,
+    "Choosing a solver"."""
+    exact = dim == 3 and solver_name != "osqp" and not rolling
+    return "exact" if exact else "polyhedral"
+
+
 def auto_choice(dim: int, step_size: float | None = None,
                 rolling: bool = False) -> tuple[str, float | None]:
     """The solver name `auto` stands for, and the tolerance it uses when the config gives
