@@ -157,6 +157,7 @@ class Simulation:
             settings = replace(settings, epsilon=self._default_epsilon(model))
         rolling = RollingResistance.wanted(model)
         if settings.cone == "auto":
+            # no solver given: default_solver's, OSQP
             name = solver if isinstance(solver, str) else getattr(solver, "name", "osqp")
             settings = replace(settings, cone=auto_cone(model.dim, name, rolling))
         if isinstance(solver, str):
