@@ -96,6 +96,22 @@ def test_bench_step_on_the_bed_reports_phases_iterations_and_the_floor(tmp_path,
     assert all(r["unsolved_steps"] == r["max_iteration_steps"] for r in dual)
 
 
+def test_bench_step_takes_the_capture_of_the_seed_it_is_given(tmp_path, capsys):
+    """--seed N: the bed of that packing (its own capture), reported with its seed."""
+    from granular.bench.step import SHAKEN_BED_VERSION
+    from granular.cli import main
+    sim = shaken_bed_simulation(250, "dual", tolerance=1e-2, seed=1)
+    sim.run(3)
+    resting = _capture(sim, 250, 1, "resting")
+    _write_capture(tmp_path / f"shaken_bed_v{SHAKEN_BED_VERSION}_n250_seed1.npz",
+                   dict(resting=resting, shaken=resting), "test")
+    assert main(["bench", "step", "--n", "250", "--steps", "1", "--scene", "resting",
+                 "--seed", "1", "--tolerance", "1e-2", "--cache-dir", str(tmp_path),
+                 "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["seed"] == 1 and result["t"] == pytest.approx(resting.state.time)
+
+
 def test_tiled_bed_carries_each_tiles_warm_start_and_drops_inner_walls():
     from granular.bench.step import BED_WALLS, tile_capture
     sim = shaken_bed_simulation(250, "dual", tolerance=1e-2)

@@ -197,7 +197,7 @@ def _run_step(args):
                                         args.max_iterations, args.steps, args.capture_solver,
                                         args.capture_tolerance, args.cache_dir, bandwidth,
                                         log=None if args.json else print,
-                                        tile_from=args.tile_from)
+                                        tile_from=args.tile_from, seed=args.seed)
             bandwidth = result["bandwidth_gb_s"] * 1e9
             print_result(result, args.json)
             if not args.json:
@@ -288,7 +288,10 @@ def register_bench(sub) -> None:
                            "bed of this many spheres (n = k^2 x it; one intruder per tile) "
                            "instead of simulating its settling, e.g. --n 100000 --tile-from 1000")
             p.add_argument("--cache-dir", default="runs/bench_cache",
-                           help="bed: where captured moments are kept (npz per n)")
+                           help="bed: where captured moments are kept (npz per n and seed)")
+            p.add_argument("--seed", type=int, default=0,
+                           help="bed: the packing's seed (its radii and lattice jitter): "
+                           "iteration counts at rest differ from one realisation to another")
         else:
             p.add_argument("--solver", default="osqp", choices=list(STEP_SOLVERS),
                            help="none: time neighbor search and assembly only")
@@ -544,14 +547,14 @@ def bed_step_benchmark(n: int = 1000, phase: str = "shaken", solver: str = "dual
                        steps: int = 5, capture_solver: str = "dual",
                        capture_tolerance: float = 1e-3, cache_dir="runs/bench_cache",
                        bandwidth: float | None = None, log=None,
-                       tile_from: int | None = None) -> dict:
+                       tile_from: int | None = None, seed: int = 0) -> dict:
     """Median per-phase milliseconds of `steps` steps of the shaken bed (scene.presets.
     shaken_bed) taken from its captured `phase` ('resting': after settling, 'shaken':
     mid-shake) with `solver`, numba compilation excluded; ns per contact per iteration next
     to the floor that `CONTACT_UPDATE_BYTES` at the measured memory bandwidth sets."""
     if phase not in BED_PHASES:
         raise ValueError(f"--phase must be one of {', '.join(BED_PHASES)} (got {phase!r})")
-    captures = capture_shaken_bed(n, capture_solver, capture_tolerance, cache_dir=cache_dir,
+    captures = capture_shaken_bed(n, capture_solver, capture_tolerance, seed, cache_dir=cache_dir,
                                   log=log, tile_from=tile_from)
     sim = captures[phase].simulation(solver, tolerance, max_iterations)
     with warnings.catch_warnings():
@@ -573,7 +576,8 @@ def bed_step_benchmark(n: int = 1000, phase: str = "shaken", solver: str = "dual
     phases = ("neighbor", "assembly", "solve", "integrate")
     step_seconds = [sum(getattr(s, f"seconds_{p}") for p in phases) for s in hist]
     result = dict(
-        n=n, tiles=captures[phase].tiles, phase=phase, solver=solver, tolerance=tolerance,
+        n=n, seed=seed, tiles=captures[phase].tiles, phase=phase, solver=solver,
+        tolerance=tolerance,
         max_iterations=max_iterations,
         steps=steps, t=round(captures[phase].state.time, 6), contacts=int(contacts),
         rows=int(np.median([s.rows for s in hist])),
