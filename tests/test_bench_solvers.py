@@ -98,3 +98,12 @@ def test_bed_knee_bounds_each_observable_on_its_own():
             run(5e-3, 4.0, 1.7e-4, 0.0115, 5.3e-6), run(1e-4, 21.0, 2.3e-4, 0.0137, 7e-8)]
     bed_knees(rows)
     assert [r["knee"] for r in rows] == [False, True, False, False]
+    # a family whose tighter runs stopped at the budget gets no slack: its finished loose run,
+    # past the penetration's reading, is no knee; one within every reading is
+    stopped = dict(run(1e-3, 300.0, None, None), height_error=None, penetration_error=None)
+    loose = run(1e-2, 42.0, 6.5e-4, 0.0124, 2.7e-5)
+    bed_knees([loose, stopped])
+    assert not loose["knee"] and not stopped["knee"]
+    loose["penetration_error"], loose["energy_error"] = 3e-6, 0.009
+    bed_knees([loose, stopped])
+    assert loose["knee"]

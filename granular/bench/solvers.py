@@ -384,28 +384,31 @@ def bed_knees(rows):
     energy history excuse a packing fraction off in the third decimal. Bounded by the
     tightest run, not by the family's best: on the 1000-sphere bed the energy error went
     0.75 / 1.07 / 1.37 / 1.52 % at 1e-3 / 3e-3 / 1e-4 / 1e-5, so the best was one lucky run,
-    and bounding by it made that run the knee. Marks row['knee']; row['score'] is the
-    largest error / reading."""
+    and bounding by it made that run the knee. Where the family's tightest run stopped at the
+    budget (no observables), nothing shows where its errors stop falling: no slack, each
+    error within its reading, and no knee where no run reads that well (the default study
+    starred Gauss-Seidel's 1e-2 and the interior point's 1e-1, their only finished runs, at
+    5-16x the penetration's reading). Marks row['knee']; row['score'] is the largest error /
+    reading."""
     for row in rows:
         row["knee"] = False
         errors = [row[k] for k in BED_READING]
         row["score"] = None if None in errors else max(e / BED_READING[k] for k, e in
                                                       zip(BED_READING, errors))
     for family in {(r["solver"], r["cone"]) for r in rows}:
-        scored = [r for r in rows if (r["solver"], r["cone"]) == family
-                  and r["score"] is not None]
-        if not scored:
-            continue
-        tightest = min(scored, key=lambda r: (r["tolerance"],
-                                              -(r.get("max_iterations") or np.inf)))
-        bound = {k: max(reading, 1.5 * tightest[k]) for k, reading in BED_READING.items()}
-        knee = min((r for r in scored if all(r[k] <= bound[k] for k in bound)),
-                   key=lambda r: r["seconds_per_simulated_second"])
-        knee["knee"] = True
+        runs = [r for r in rows if (r["solver"], r["cone"]) == family]
+        tightest = min(runs, key=lambda r: (r["tolerance"],
+                                            -(r.get("max_iterations") or np.inf)))
+        bound = dict(BED_READING) if tightest["score"] is None else \
+            {k: max(reading, 1.5 * tightest[k]) for k, reading in BED_READING.items()}
+        within = [r for r in runs if r["score"] is not None
+                  and all(r[k] <= bound[k] for k in bound)]
+        if within:
+            min(within, key=lambda r: r["seconds_per_simulated_second"])["knee"] = True
     return rows
 
 
-def bed_accuracy_study(out_dir, size="default", tolerances=(1e-1, 1e-2, 1e-3, 1e-4),
+def bed_accuracy_study(out_dir, size="default", tolerances=(1e-1, 1e-2, 3e-3, 1e-3, 1e-4),
                        caps=(), families=None, reference=("clarabel", 1e-10),
                        budget_seconds=60.0, cache_dir="runs/bench_cache", log=print,
                        rolling=0.0):
@@ -501,7 +504,7 @@ def plot_bed_work_precision(rows, path, title):
 
 def _run_accuracy(args):
     if args.study == "bed":
-        given = args.tolerances or "1e-1,1e-2,1e-3,1e-4"
+        given = args.tolerances or "1e-1,1e-2,3e-3,1e-3,1e-4"
         tolerances = tuple(float(t) for t in given.split(","))
         caps = tuple(int(c) for c in args.caps.split(",")) if args.caps else ()
         if args.rolling < 0.0:
@@ -541,11 +544,11 @@ def register_bench(sub) -> None:
     p.add_argument("--out", default="runs/work_precision",
                    help="directory for work_precision.csv and .png")
     p.add_argument("--size", choices=["default", "small", "quick"], default="default",
-                   help="bed: default 1000 spheres, 0.3 s settling + 5 shakes (~10-15 min); "
+                   help="bed: default 1000 spheres, 0.3 s settling + 5 shakes (~30 min); "
                    "small: 250 spheres, 2 shakes (a quick look); quick: for tests")
     p.add_argument("--tolerances", default=None,
-                   help="comma-separated (default: bed 1e-1,1e-2,1e-3,1e-4; brazil_nut "
-                   "1e-2,1e-4,1e-6,1e-8)")
+                   help="comma-separated (default: bed 1e-1,1e-2,3e-3,1e-3,1e-4, 3e-3 being "
+                   "auto's knee; brazil_nut 1e-2,1e-4,1e-6,1e-8)")
     p.add_argument("--caps", default="",
                    help="bed: comma-separated iteration caps, each run at tolerance 1e-12 so "
                    "the cap binds")
