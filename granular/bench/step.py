@@ -577,8 +577,7 @@ def bed_step_benchmark(n: int = 1000, phase: str = "shaken", solver: str = "dual
     step_seconds = [sum(getattr(s, f"seconds_{p}") for p in phases) for s in hist]
     result = dict(
         n=n, seed=seed, tiles=captures[phase].tiles, phase=phase, solver=solver,
-        tolerance=tolerance,
-        max_iterations=max_iterations,
+        tolerance=tolerance, max_iterations=max_iterations,
         steps=steps, t=round(captures[phase].state.time, 6), contacts=int(contacts),
         rows=int(np.median([s.rows for s in hist])),
         **{f"ms_{p}": median_ms(f"seconds_{p}") for p in phases},
