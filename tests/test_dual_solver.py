@@ -565,7 +565,7 @@ def test_friction_tolerance_holds_the_friction_rows_to_their_own_tolerance():
     friction rows friction_tolerance, by the residual measured apart from the solver, in
     fewer iterations than the plain measure takes for both at `tolerance` (the friction
     rows converge last); friction_tolerance = tolerance is the plain measure, to the bit."""
-    from granular.qp.dual_solver import _reference_velocity
+    from granular.qp.dual_solver import reference_velocity
     qp, warm_x, warm_impulse, _ = captured_qp(3, cone="exact", n=200, steps=6)
     tolerance = 1e-4
     plain = DualSolver(tolerance=tolerance).solve(qp, warm_x, warm_impulse)
@@ -575,7 +575,7 @@ def test_friction_tolerance_holds_the_friction_rows_to_their_own_tolerance():
     loose = DualSolver(tolerance=tolerance, friction_tolerance=10 * tolerance).solve(
         qp, warm_x, warm_impulse)
     assert plain.solved and loose.solved and loose.iterations < plain.iterations
-    v_ref = _reference_velocity(qp)
+    v_ref = reference_velocity(qp)
     normal, friction = _split_natural_map(qp, loose.x, loose.impulse)
     measure = np.sqrt(normal**2 + (friction / 10) ** 2).max()
     assert measure <= tolerance * v_ref * (1 + 1e-9)

@@ -73,9 +73,10 @@ def min_gap(history):
 # solvers whose tolerance holds the velocities to within 1e-6 absolute (OSQP, polished) or
 # tighter (Clarabel): the accuracy bounds below were written for them
 REFERENCE_SOLVERS = ("osqp", "clarabel")
-# solvers that prove a QP infeasible (a Farkas certificate); APGD and Gauss-Seidel cannot and
-# stop at their iteration cap instead, leaving the step unsolved (and said so)
-PROVE_INFEASIBILITY = ("osqp", "clarabel", "interior_point")
+# solvers that prove a QP infeasible (a Farkas certificate; the dual solver's from its last
+# APGD iterate once its first attempt misses); Gauss-Seidel cannot and stops at its sweep cap
+# instead, leaving the step unsolved (and said so)
+PROVE_INFEASIBILITY = ("osqp", "clarabel", "interior_point", "dual")
 
 
 def solver_name(sim) -> str:
@@ -583,8 +584,7 @@ def test_body_exactly_on_a_wall_stays_exactly():
 
 
 def jammed_column(dim, overlap_fraction, cone):
-    """scenes.jammed_column on the dual solver (`auto`), which cannot prove infeasibility,
-    and Clarabel after it, which can."""
+    """scenes.jammed_column on the dual solver (`auto`), Clarabel as its fallback."""
     model, state = scenes.jammed_column(dim, overlap_fraction)
     return Simulation(model, state, 0.01, cone=cone,
                       solver=solver_by_name("auto", dim=dim, cone=cone, step_size=0.01),
@@ -593,7 +593,8 @@ def jammed_column(dim, overlap_fraction, cone):
 
 @pytest.mark.parametrize("dim, cone", [(2, "polyhedral"), (3, "exact")])
 def test_a_shallow_wedge_is_solved_without_its_recovery_and_a_deep_one_stops_the_run(dim, cone):
-    """A step whose rows the fallback proves infeasible is solved again without the overlaps'
+    """A step whose rows the dual solver proves infeasible (its Farkas certificate, after
+    its first attempt's budget: no retry, no fallback) is solved again without the overlaps'
     recovery where the deepest overlap is shallow (2e-3 of a radius): solved, its status and a
     warning say so, and the overlap is kept, neither pushed apart nor grown. At 0.2 of a
     radius (past SHALLOW_OVERLAP) the scene itself is wrong and the run stops as before."""
@@ -603,9 +604,11 @@ def test_a_shallow_wedge_is_solved_without_its_recovery_and_a_deep_one_stops_the
         warnings.simplefilter("always")
         stats = sim.step()
     said = [str(w.message) for w in caught]
-    assert len(said) == 2 and "fallback clarabel: 'infeasible" in said[0], said
-    assert "solved without the recovery, the overlaps kept this step" in said[1], said
+    assert len(said) == 1, said
+    assert "solved without the recovery, the overlaps kept this step" in said[0], said
     assert stats.solved and "overlaps' recovery dropped, infeasible with it" in stats.status
+    assert "infeasible: Farkas certificate" in stats.status and sim.fallbacks == 0
+    assert stats.iterations < 2 * sim.solver.settings.max_iterations   # the first attempt's
     assert sim.recoveries_dropped == 1
     # to the solve's accuracy over the step: h x tolerance x v_ref (3D's 1e-3 x g h) < 1e-6 m,
     # where the recovery would have undone the 1e-4 m

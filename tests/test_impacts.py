@@ -308,6 +308,44 @@ def test_a_dense_bed_with_restitution_settles_with_every_step_solved(full_size):
     assert np.all((state.position > box[0]) & (state.position < box[1]))
 
 
+def tapped_bed(spheres=300):
+    """A bed of spheres r = 2-4 mm at mu = 1, e = 0.5 in a 5 cm box (configs' `lattice`),
+    settled for 0.2 s, then tapped at Gamma = 3, 10 Hz: the floor starts at 0.47 m/s; h = 4 ms,
+    exact cone, `auto` (the dual solver at 3e-3 x (1/300) / h)."""
+    from granular.config import load_config
+    from granular.scene.from_config import build_scene
+    from granular.driver import make_simulation
+    config = load_config(dict(
+        dim=3, materials=[dict(name="default", friction=1.0, density=2500.0, restitution=0.5)],
+        bodies=[dict(kind="lattice", count=spheres,
+                     size=dict(distribution="uniform", min=0.002, max=0.004))],
+        container=dict(kind="box", lower=[0, 0, 0], upper=[0.05, 0.05, 0.3], open_top=True),
+        drive=dict(kind="tapping", direction="vertical", gamma=3.0, frequency=10.0, pause=0.1),
+        settle=dict(duration=0.2), effects=dict(restitution=True),
+        run=dict(step_size=0.004, duration=1.0, cone="exact", solver=dict(name="auto"))))
+    model, state = build_scene(config).build()
+    return make_simulation(config, model, state)
+
+
+def test_a_tap_on_a_bed_is_corrected_to_the_steps_tolerance():
+    """At the tap's start the expansion's kick gives the correction QP free contact
+    velocities of tens of m/s; measured against them, its relative tolerance let the floor
+    stay 15-35 mm/s inside the spheres (25-49 um of overlap within 10 steps, on a 2000-sphere
+    bed 0.15 m/s and, the step after, an infeasible step that stopped the run). Solved to
+    the compression QP's reference speed (ContactQP.reference_speed) the step holds its rows
+    within a few times tolerance x the floor's speed (2.1-2.4 mm/s measured, 3.3-4.8 um)."""
+    sim = tapped_bed()
+    tolerance = sim.solver.settings.tolerance
+    floor_speed = 3.0 * 9.81 / (2 * np.pi * 10.0)
+    start = 50                                  # the first step of the tap (t = 0.2 s)
+    sim.run(start)
+    tap = [sim.step() for _ in range(10)]
+    assert sim.effects["restitution"].corrections > 0
+    assert all(s.solved for s in tap)
+    assert tap[0].violation < 3 * tolerance * floor_speed
+    assert min(s.min_gap for s in tap) > -3 * 0.004 * tolerance * floor_speed
+
+
 def test_the_config_chooses_the_friction_model():
     from granular.config import ConfigError, load_config
     from granular.driver import make_simulation

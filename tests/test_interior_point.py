@@ -120,32 +120,49 @@ def test_frictionless_rows_give_the_projection():
     assert result.impulse == pytest.approx([0.0, 2.0], abs=1e-8)
 
 
-def test_squeezed_rows_are_infeasible():
+# the solvers that prove infeasibility with the certificate of _dual_kernels.farkas_proves:
+# the interior point, and the dual solver (on the blocks and on the CSC) from its last APGD
+# iterate once its first attempt misses
+CERTIFYING = {"interior_point": lambda: InteriorPointSolver(),
+              "dual": lambda: DualSolver(tolerance=1e-6),
+              "dual_csc": lambda: DualSolver(tolerance=1e-6, blocks=False)}
+
+
+@pytest.mark.parametrize("name", CERTIFYING)
+def test_squeezed_rows_are_infeasible(name):
     """x >= 1 and -x >= 1 (a body between two walls closing on it): no velocity exists; the
-    multipliers diverge along a Farkas ray, and the solver says INFEASIBLE."""
+    multipliers diverge along a Farkas ray, and the solver says INFEASIBLE (the dual solver
+    within its first attempt: no retry)."""
     qp = one_variable_qp([1.0, -1.0], [1.0, 1.0])
-    result = InteriorPointSolver().solve(qp, np.zeros(1), np.zeros(2))
+    solver = CERTIFYING[name]()
+    result = solver.solve(qp, np.zeros(1), np.zeros(2))
     assert result.status is SolveStatus.INFEASIBLE
     assert not result.solved and "Farkas" in result.detail
+    if name != "interior_point":
+        assert result.iterations <= solver.settings.max_iterations
 
 
+@pytest.mark.parametrize("name", CERTIFYING)
 @pytest.mark.parametrize("shortfall", [1e-9, 1e-7, 1e-6, 1e-5, 1e-3])
 def test_rows_short_of_feasible_are_solved_within_the_tolerance_or_proved_infeasible(
-        shortfall):
+        shortfall, name):
     """x >= 1 and x <= 1 - shortfall (v_ref = 1, tolerance 1e-6): short by less than the
     tolerance, x = 1 - shortfall / 2 misses each row by half of it, so the solve ends SOLVED
-    with residual <= 1e-6; short by more, INFEASIBLE, never "solved". (Before the
-    certificate was checked against the tolerance, 1e-5 and 1e-3 ended "solved" with
-    residual 0: the multipliers had grown along the Farkas ray until gamma - omega g
-    rounded to gamma.) The scene: a column jammed in a channel its own width, whose rows a
-    step solved to tolerance leaves a hair short of feasible."""
+    with residual <= 1e-6; short by more, never "solved": INFEASIBLE (the interior point;
+    the dual solver where its ray has grown far enough to prove it, as at 1e-3) or at the
+    iteration cap. (Before the certificate was checked against the tolerance, 1e-5 and 1e-3
+    ended "solved" with residual 0: the multipliers had grown along the Farkas ray until
+    gamma - omega g rounded to gamma.) The scene: a column jammed in a channel its own
+    width, whose rows a step solved to tolerance leaves a hair short of feasible."""
     qp = one_variable_qp([1.0, -1.0], [1.0, -1.0 + shortfall], q=-0.5)
-    result = InteriorPointSolver().solve(qp, np.zeros(1), np.zeros(2))
+    result = CERTIFYING[name]().solve(qp, np.zeros(1), np.zeros(2))
     if shortfall <= 1e-6:
         assert result.status is SolveStatus.SOLVED and result.residual <= 1e-6
         assert 1.0 - shortfall - 1e-6 <= result.x[0] <= 1.0 + 1e-6
-    else:
+    elif name == "interior_point" or shortfall >= 1e-3:
         assert result.status is SolveStatus.INFEASIBLE and "Farkas" in result.detail
+    else:
+        assert result.status in (SolveStatus.INFEASIBLE, SolveStatus.MAX_ITERATIONS)
 
 
 def test_jammed_column_step_is_never_called_infeasible_below_the_tolerance():

@@ -12,7 +12,11 @@ first act on it (effects/_kernels.py, impact_bounds). Its step is solved in thre
    impulse, not a bound, so no set of contacts can make it contradictory;
 3. correction: the step's plain QP (bounds -Phi/h) from the expanded velocity, so the
    expansion pushes no body into another; skipped when the expanded velocity already
-   satisfies every row.
+   satisfies every row. It is solved to the compression QP's reference speed
+   (ContactQP.reference_speed): its own free motion is the expansion's kick, whose contact
+   velocities (33 m/s at a tap's start on a 2000-sphere bed at e = 0.5, mu = 1) made the
+   relative tolerance accept a floor 0.15 m/s inside the spheres, 0.6 mm of overlap in that
+   step, 19 % of a radius, and the next step infeasible: the run stopped at t = 1.7 s.
 
 Every stage is feasible whenever the paper's inelastic scheme is (v = 0 satisfies stages 1
 and 3 for non-penetrating contacts; stage 2 has no constraint), which bounds of the Newton
@@ -36,6 +40,7 @@ import dataclasses
 import numpy as np
 
 from ..qp import _dual_kernels
+from ..qp.dual_solver import reference_velocity
 from ..qp.solver import SolveStatus
 from . import _kernels
 from .base import Effect
@@ -119,7 +124,8 @@ class Restitution(Effect):
             return result
         x = self._expanded(qp, x1, expansion)
         impulse = result.impulse + expansion
-        correction_qp = dataclasses.replace(qp, q=-x, lower=plain, same_pattern=True)
+        correction_qp = dataclasses.replace(qp, q=-x, lower=plain, same_pattern=True,
+                                            reference_speed=reference_velocity(qp))
         g = np.empty(qp.n_rows)
         _dual_kernels.times_minus(qp.col_ptr, qp.row_index, qp.values, x, plain, g)
         if self._violation(g, qp, result) <= max(result.violation, 1e-9):

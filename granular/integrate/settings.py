@@ -45,10 +45,10 @@ class StepSettings:
     Coulomb's law by a fixed point over it (effects/coulomb.py), keeping the CCP solution
     where the fixed point does not converge (its status says so).
 
-    fallback_solver: a step the solver leaves unsolved (after its own retry) is solved again
-    by this one: a Solver, 'auto' (Clarabel, interior point, unless the solver is Clarabel
-    already) or None (off). A step solved by the fallback says so in its status
-    ("fallback clarabel: ...") and in a RuntimeWarning.
+    fallback_solver: a step the solver leaves unsolved (after its own retry; not one it proved
+    infeasible) is solved again by this one: a Solver, 'auto' (Clarabel, interior point,
+    unless the solver is Clarabel already) or None (off). A step solved by the fallback says
+    so in its status ("fallback clarabel: ...") and in a RuntimeWarning.
     """
 
     step_size: float

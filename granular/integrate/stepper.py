@@ -533,9 +533,13 @@ class Simulation:
         return relaxed
 
     def _solve_once(self, qp, warm_x, warm_impulse):
-        """The solver, then (a step it leaves unsolved) the fallback solver, which must say so."""
+        """The solver, then (a step it leaves unsolved) the fallback solver, which must say so.
+        A step the solver proved infeasible goes to no fallback: no solver does better than a
+        proof (SolveStatus.INFEASIBLE), and on a large bed the fallback's own proof costs as
+        much as a few hundred steps (docs/effects.md)."""
         result = self.solver.solve(qp, warm_x, warm_impulse)
-        if result.solved or self.fallback_solver is None:
+        if result.solved or result.status is SolveStatus.INFEASIBLE \
+                or self.fallback_solver is None:
             return result
         second = self.fallback_solver.solve(qp, warm_x, warm_impulse)
         name, first = self.fallback_solver.name, self.solver.name

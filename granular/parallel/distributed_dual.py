@@ -150,7 +150,7 @@ class DistributedDual:
             status, detail = SolveStatus.SOLVED, ""
         else:
             status = SolveStatus.MAX_ITERATIONS
-            detail = f"relative residual {relative:.2e} > {s.tolerance:.0e}"
+            detail = f"relative residual {relative:.2e} > {s.tolerance:.2g}"
         return SolveResult(x=x, impulse=gamma, iterations=int(iterations), status=status,
                            residual=float(relative), violation=float(violation),
                            detail=detail)

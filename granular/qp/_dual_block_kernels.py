@@ -945,7 +945,7 @@ def sphere_operands(form, pair, row_start, mu, q, lower, precondition, scaled, s
     (precondition; else D = 1), and `scaled` is the form with F's rows times D_c (scale_rows'
     D B_c); lower_scaled, inverse and mu_scaled as there. Returns (max_i W_ii,
     max_c |(A (-q))_c|_inf): the natural map's 1 / omega and the free motion's part of v_ref
-    (dual_solver.residual_scale_omega, _reference_velocity), which the CSC gives otherwise."""
+    (dual_solver.residual_scale_omega, reference_velocity), which the CSC gives otherwise."""
     largest = 0.0
     free = 0.0
     for c in range(pair.shape[0]):

@@ -218,6 +218,37 @@ def cone_violation(g, row_start, mu, exact):
 
 
 @njit(cache=True)
+def farkas_proves(lower_dot, transposed_norm, block_norm_sum, velocity_bound, threshold):
+    """Whether impulses gamma in the cones prove the rows infeasible by more than the
+    tolerance (Farkas' lemma for cones), given lower_dot = l.gamma, transposed_norm =
+    |A^T gamma| and block_norm_sum = sum_c |gamma_c| over the cones' blocks: for every x,
+    gamma.(A x - l) <= |A^T gamma| |x| - l.gamma, and were every block of A x - l within d
+    of its dual cone K_c*, gamma.(A x - l) >= -d sum_c |gamma_c| (gamma.k >= 0 for k in K*).
+    So every velocity with |x| <= velocity_bound leaves some block farther than
+        (l.gamma - |A^T gamma| velocity_bound) / sum_c |gamma_c|   (m/s)
+    from its cone, and where that exceeds threshold no x that small reaches the tolerance.
+    A ray that merely grows (rows a hair short of feasible, as a column jammed between walls
+    exactly its width leaves them after a step solved to tolerance) proves nothing and is
+    not believed. (The block sum, not sqrt(rows) |gamma|: a ray on a few jammed contacts of
+    a bed of thousands is believed as it would be alone.)"""
+    if not (lower_dot > 0.0 and block_norm_sum > 0.0):
+        return False
+    return (lower_dot - transposed_norm * velocity_bound) / block_norm_sum > threshold
+
+
+@njit(cache=True)
+def block_norm_sum(gamma, block_start):
+    """sum_c |gamma_c| (2-norms) over the blocks block_start[c]:block_start[c + 1]."""
+    total = 0.0
+    for c in range(block_start.shape[0] - 1):
+        s = 0.0
+        for i in range(block_start[c], block_start[c + 1]):
+            s += gamma[i] * gamma[i]
+        total += np.sqrt(s)
+    return total
+
+
+@njit(cache=True)
 def dot(a, b):
     """a.b in a serial loop: np.dot calls a threaded BLAS, which spins its threads on a busy
     machine (8 power iterations of 1.3e4 rows took 190 ms instead of 2 ms)."""

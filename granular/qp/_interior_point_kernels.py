@@ -31,7 +31,8 @@ J = diag(1, -1, .., -1) (w'Jw = 1).
 import numpy as np
 from numba import njit
 
-from ._dual_kernels import natural_map_residual, times_minus, transpose_times_minus
+from ._dual_kernels import (farkas_proves, natural_map_residual, times_minus,
+                            transpose_times_minus)
 
 # termination codes of `interior_point` (the solver maps them onto SolveStatus)
 CONVERGED, MAX_ITERATIONS, INFEASIBLE, FAILED, STALLED = 0, 1, 2, 3, 4
@@ -490,27 +491,20 @@ def initial_point(ptr, index, values, q, lower, d, cone_start, bbt, chol, block_
 
 
 @njit(cache=True)
-def _farkas_verified(lower, d, z, q, x, velocity_bound, threshold):
-    """Whether z proves the rows infeasible by more than the tolerance (Farkas' lemma for
-    cones): gamma = D z lies in the Coulomb cones, so for every x and every k in K*,
-    gamma.(A x - l - k) <= |A^T gamma| |x| - l.gamma, and every velocity with
-    |x| <= velocity_bound misses K* by at least
-        (l.gamma - |A^T gamma| velocity_bound) / |gamma|   (2-norm over the rows, m/s).
-    Believed only when that exceeds sqrt(rows) x threshold: then no x that small reaches
-    the tolerance. A ray that merely grows (rows a hair short of feasible, as a column
-    jammed between walls exactly its width leaves them after a step solved to tolerance)
-    proves nothing and is not believed. A^T gamma = x + q since x is kept exactly."""
-    n = z.shape[0]
-    lg, gg, xq = 0.0, 0.0, 0.0
-    for i in range(n):
-        lg += d[i] * lower[i] * z[i]
-        gg += (d[i] * z[i]) ** 2
-    if not lg > 0.0:
-        return False
+def _farkas_verified(lower, d, z, q, x, velocity_bound, threshold, cone_start):
+    """Whether z proves the rows infeasible by more than the tolerance: gamma = D z lies in
+    the cones cone_start[k]:cone_start[k + 1] (_dual_kernels.farkas_proves has the
+    certificate and when it is believed). A^T gamma = x + q since x is kept exactly."""
+    lg, total, xq = 0.0, 0.0, 0.0
+    for k in range(cone_start.shape[0] - 1):
+        s = 0.0
+        for i in range(cone_start[k], cone_start[k + 1]):
+            lg += d[i] * lower[i] * z[i]
+            s += (d[i] * z[i]) ** 2
+        total += np.sqrt(s)
     for j in range(x.shape[0]):
         xq += (x[j] + q[j]) ** 2
-    miss = (lg - np.sqrt(xq) * velocity_bound) / np.sqrt(gg)
-    return miss > np.sqrt(n) * threshold
+    return farkas_proves(lg, np.sqrt(xq), total, velocity_bound, threshold)
 
 
 @njit(cache=True)
@@ -545,7 +539,8 @@ def interior_point(ptr, index, values, q, lower, d, cone_start, bbt, chol, block
             break
         for i in range(n):
             rp[i] = d[i] * g[i] - s[i]
-        if _farkas_verified(lower, d, z, q, cols[X], velocity_bound, threshold):
+        if _farkas_verified(lower, d, z, q, cols[X], velocity_bound, threshold,
+                            cone_start):
             return it, INFEASIBLE, residual, cg_total
         gap = _dot(s, z) / cones
         if not nt_scaling(s, z, cone_start, wbar, eta, lam):

@@ -37,6 +37,12 @@ class ContactQP:
     # form) in the sphere form (_kernels.sphere_form), which the dual solver's passes read
     # without gathering them out of the CSC; None otherwise
     spheres: tuple | None = None
+    # the speed (m/s) a solver's relative tolerance is measured against, where the QP's own
+    # (dual_solver.reference_velocity: its largest bound or free contact velocity) would
+    # mislead; None: that one. Restitution's correction QP sets its step's: its free motion
+    # is the expansion's kick, whose contact velocities (33 m/s on a tapped bed) say nothing
+    # about how exactly the answer must hold the rows
+    reference_speed: float | None = None
 
     @property
     def nnz(self) -> int:

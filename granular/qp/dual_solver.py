@@ -53,7 +53,14 @@ threaded solve waits for them at every pass.
 Failure policy (as OSQPSolver): a solve that misses the tolerance within max_iterations is
 retried from its best iterate with retry_factor times the iterations and a fresh Lipschitz
 estimate; if it still misses, the result says solved = False with the residual reached, and
-the stepper warns or raises (Simulation(on_unsolved=...)).
+the stepper warns or raises (Simulation(on_unsolved=...)). Before the retry, APGD's last
+iterate is tried as a Farkas certificate (the interior point's, _dual_kernels.farkas_proves):
+on infeasible rows the impulses grow along a ray that does no work on the bodies but would
+on the bounds, and where that proves every velocity of physical size short of the rows by
+more than the tolerance the result is INFEASIBLE, with no retry (the stepper then asks no
+fallback either): a jammed column's step 5000 iterations instead of 30 000 and Clarabel's
+proof after them. A solve that met its threshold only because its impulses had grown until
+the natural map rounded to 0 (ROUNDED_AWAY) is not solved: the same certificate decides.
 """
 from __future__ import annotations
 
@@ -188,7 +195,7 @@ def contact_residuals(qp, x: np.ndarray, impulse: np.ndarray) -> dict:
     x_of_gamma = np.empty(qp.n_vars)
     kernels.transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q,
                                   x_of_gamma)
-    v_ref = _reference_velocity(qp)
+    v_ref = reference_velocity(qp)
     return dict(natural_map=float(natural),
                 stationarity=_largest(x - x_of_gamma),
                 cone=float(kernels.cone_violation(g, qp.row_start, mu, exact)),
@@ -210,13 +217,46 @@ def stopping_threshold(tolerance: float, v_ref: float, omega: float, q_max: floa
     return max(tolerance * v_ref, ROUNDING_FLOOR * q_max / np.sqrt(omega))
 
 
-def _reference_velocity(qp, work=None) -> float:
-    """v_ref = max(|l|_inf, |A (-q)|_inf)."""
+# A solve that met its threshold while its answer leaves the rows outside the cones by more
+# than this times the threshold (times friction_tolerance / tolerance where the friction
+# rows have their own) met it only by rounding: its multipliers grew along the ray of an
+# infeasible problem until gamma - omega g rounded to gamma, and the natural map read 0
+# (x >= 1 and -x >= 1: impulses of 1.8e16 after 320 iterations, the rows 1 m/s apart). A
+# true answer leaves them within about the threshold.
+ROUNDED_AWAY = 10.0
+
+
+def reference_velocity(qp, work=None) -> float:
+    """v_ref = max(|l|_inf, |A (-q)|_inf), or the QP's reference_speed where it has one."""
+    if qp.reference_speed is not None:
+        return float(qp.reference_speed)
     work = np.empty(qp.n_rows) if work is None else work
     zero = np.zeros(qp.n_rows)
     kernels.times_minus(qp.col_ptr, qp.row_index, qp.values, -qp.q, zero, work)
     v_ref = max(_largest(qp.lower), _largest(work))
     return v_ref if v_ref > 0.0 else 1.0
+
+
+def velocity_bound(qp, row_norms_squared) -> float:
+    """|x| of no physical answer exceeds this: ten times what the free flight and the
+    largest separation the bounds ask for, through the stiffest row, take (the radius within
+    which a Farkas certificate must rule out every velocity before it is believed)."""
+    positive = row_norms_squared[row_norms_squared > 0.0]
+    weakest = float(np.sqrt(positive.min())) if positive.size else 1.0
+    return 10.0 * (float(np.linalg.norm(qp.q)) + float(np.linalg.norm(qp.lower)) / weakest)
+
+
+def farkas_certified(qp, lower_dot: float, transposed: np.ndarray, impulse: np.ndarray,
+                     exact: bool, threshold: float, work: np.ndarray) -> bool:
+    """Whether impulses in the cones (lower_dot = l.impulse, transposed = A^T impulse; exact:
+    a contact's rows are one cone, else each row its own) prove the rows infeasible by more
+    than the stopping threshold (_dual_kernels.farkas_proves, the interior point's
+    certificate too)."""
+    kernels.row_norms_squared(qp.col_ptr, qp.row_index, qp.values, qp.n_rows, work)
+    blocks = qp.row_start if exact else np.arange(qp.n_rows + 1)
+    return bool(kernels.farkas_proves(lower_dot, float(np.linalg.norm(transposed)),
+                                      kernels.block_norm_sum(impulse, blocks),
+                                      velocity_bound(qp, work), threshold))
 
 
 def with_body_form(ops, blocks: ContactBlocks):
@@ -278,6 +318,20 @@ def scale_warm_start(qp, gamma: np.ndarray, x: np.ndarray) -> float:
     return kernels.warm_start_scale(qp.q, x, qp.lower, gamma)
 
 
+def farkas_rays(w, gamma):
+    """The rays a missed attempt offers as Farkas certificates (DualSolver.solve projects
+    each on the cones), in w["candidate"], scratch once the attempt is over: APGD's last
+    extrapolated point y less the best iterate gamma (on a bed whose few jammed contacts are
+    infeasible the bed's own loads, which both carry, cancel: on a tapped bed's step 0.033
+    against 0.117 of |A^T ray|), then y itself (impulses grown until the natural map
+    rounded, where y - gamma is rounding)."""
+    ray = w["candidate"]
+    np.subtract(w["y"], gamma, out=ray)
+    yield ray
+    ray[:] = w["y"]
+    yield ray
+
+
 class DualSolver:
     """APGD on the dual of eq. (16) or eq. (18), warm-started from the impulses the stepper
     maps over by persistent contact id. `Simulation(model, state, h, solver=DualSolver())`."""
@@ -321,11 +375,14 @@ class DualSolver:
             return self._solve_blocks(qp, orthant, gamma, w, False)
         return self._solve_csc(qp, exact, mu, gamma, w)
 
-    def _attempts(self, form, run, estimate):
+    def _attempts(self, form, run, estimate, infeasible):
         """The failure policy: run(budget, lipschitz) with the carried Lipschitz estimate,
-        then once more with retry_factor x the budget from a fresh power estimate."""
+        then once more with retry_factor x the budget from a fresh power estimate, unless
+        infeasible() proves after the first that no velocity satisfies the rows. Returns
+        (iterations, residual, converged, proved infeasible)."""
         s = self.settings
         iterations = 0
+        proved = False
         for budget, lipschitz in ((s.max_iterations, self._lipschitz.get(form)),
                                   (s.max_iterations * s.retry_factor, None)):
             if lipschitz is None:
@@ -335,13 +392,16 @@ class DualSolver:
             self._lipschitz[form] = lipschitz
             if converged:
                 break
+            proved = infeasible()
+            if proved:
+                break
         self.last_lipschitz = self._lipschitz[form]
-        return iterations, residual, converged
+        return iterations, residual, converged, proved
 
     def _solve_csc(self, qp, exact, mu, gamma, w):
         s = self.settings
         omega = residual_scale_omega(qp, w["work"])
-        v_ref = _reference_velocity(qp, w["work"])
+        v_ref = reference_velocity(qp, w["work"])
         threshold = stopping_threshold(s.tolerance, v_ref, omega, _largest(qp.q))
         kernels.transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, gamma, qp.q, w["x"])
         scale_warm_start(qp, gamma, w["x"])
@@ -357,11 +417,24 @@ class DualSolver:
                 exact, gamma, lipschitz, omega, False, threshold, budget,
                 *self._loop(w), friction_weight(s))
 
-        iterations, residual, converged = self._attempts("csc", run, estimate)
+        def certifies(ray):
+            kernels.project(ray, ray, qp.row_start, mu, exact)
+            kernels.transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, ray,
+                                          np.zeros(qp.n_vars), w["x_c"])
+            return farkas_certified(qp, kernels.dot(qp.lower, ray), w["x_c"], ray, exact,
+                                    threshold, w["work"])
+
+        def infeasible():
+            return any(certifies(ray) for ray in farkas_rays(w, gamma))
+
+        iterations, residual, converged, proved = self._attempts("csc", run, estimate,
+                                                                 infeasible)
         violation = kernels.cone_violation(w["g"], qp.row_start, mu, exact)
-        relative = residual / v_ref
-        detail = f"relative residual {relative:.2e} > {s.tolerance:.0e}"
-        return self._result(w["x"], gamma, iterations, converged, relative, violation, detail)
+        rounded = self._rounded_away(converged, violation, threshold)
+        if rounded:
+            converged, proved = False, infeasible()
+        return self._result(w["x"], gamma, iterations, converged, proved, rounded,
+                            residual / v_ref, violation)
 
     @staticmethod
     def _loop(w):
@@ -392,7 +465,7 @@ class DualSolver:
         ops = (rows, b["block"], b["cols"], b["block_start"], b["col_start"], qp.row_start,
                *block_kernels.NO_BODIES)
         omega = residual_scale_omega(qp, w["work"])
-        v_ref = _reference_velocity(qp, w["work"])
+        v_ref = reference_velocity(qp, w["work"])
         scale = self._blocks.array("scale", qp.n_rows)
         inverse = self._blocks.array("inverse", qp.n_rows)
         if precondition:
@@ -423,7 +496,8 @@ class DualSolver:
                                                       qp.lower, precondition, scaled, scale,
                                                       inverse, lower, cone_mu)
         omega = 1.0 / largest if largest > 0.0 else 1.0
-        v_ref = max(free, _largest(qp.lower))
+        v_ref = max(free, _largest(qp.lower)) if qp.reference_speed is None \
+            else float(qp.reference_speed)
         ops = (3, *_NO_BLOCKS, qp.row_start, pair, scaled)
         return ops, omega, (v_ref if v_ref > 0.0 else 1.0), scale, inverse, lower, cone_mu
 
@@ -458,22 +532,51 @@ class DualSolver:
                                  w["x"], w["x_c"], w["g"], w["g_y"], w["g_c"], w["y"],
                                  w["candidate"], w["best"], partial)
 
-        iterations, residual, converged = self._attempts(form, run, estimate)
-        gamma *= scale
+        def certifies(ray):
+            kernels.project(ray, ray, qp.row_start, cone_mu, cone)
+            kernels_.transpose_times_minus(*ops, ray, np.zeros(qp.n_vars), w["x_c"], partial)
+            # in the scaled variables: l.gamma = (D l).(D^-1 gamma), A^T gamma = (D A)^T ...
+            return farkas_certified(qp, kernels.dot(lower, ray), w["x_c"], ray * scale, cone,
+                                    threshold, w["work"])
+
+        def infeasible():
+            return any(certifies(ray) for ray in farkas_rays(w, gamma))
+
+        iterations, residual, converged, proved = self._attempts(form, run, estimate,
+                                                                 infeasible)
         w["g"] *= inverse             # the contact velocities A x - l of the answer
         violation = kernels.cone_violation(w["g"], qp.row_start, mu, cone)
-        relative = residual / v_ref
-        detail = f"relative residual {relative:.2e} > {s.tolerance:.0e}"
-        return self._result(w["x"], gamma, iterations, converged, relative, violation, detail)
+        rounded = self._rounded_away(converged, violation, threshold)
+        if rounded:     # (before gamma leaves the scaled variables infeasible() works in)
+            converged, proved = False, infeasible()
+        gamma *= scale
+        return self._result(w["x"], gamma, iterations, converged, proved, rounded,
+                            residual / v_ref, violation)
 
-    @staticmethod
-    def _result(x, gamma, iterations, converged, relative, violation, detail):
+    def _rounded_away(self, converged: bool, violation: float, threshold: float) -> bool:
+        """Whether a converged solve met its threshold only by rounding (ROUNDED_AWAY)."""
+        allowed = ROUNDED_AWAY * threshold / np.sqrt(friction_weight(self.settings))
+        return converged and violation > allowed
+
+    def _result(self, x, gamma, iterations, converged, proved, rounded, relative, violation):
+        """The SolveResult: solved, proved infeasible, diverged (rounded), or short of the
+        tolerance."""
+        s = self.settings
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(gamma))):
             status, detail = SolveStatus.FAILED, "non-finite iterate"
         elif converged:
             status, detail = SolveStatus.SOLVED, ""
+        elif proved:
+            status = SolveStatus.INFEASIBLE
+            detail = (f"Farkas certificate after {iterations} iterations: impulses in the "
+                      f"cones that do no work on the bodies but would on the bounds")
+        elif rounded:
+            status = SolveStatus.MAX_ITERATIONS
+            detail = (f"the impulses diverged: the residual rounded to {relative:.2e} with "
+                      f"the rows {violation:.2e} m/s outside the cones")
         else:
             status = SolveStatus.MAX_ITERATIONS
+            detail = f"relative residual {relative:.2e} > {s.tolerance:.2g}"
         return SolveResult(x=x.copy(), impulse=gamma, iterations=int(iterations),
                            status=status, residual=float(relative), violation=float(violation),
                            detail=detail)

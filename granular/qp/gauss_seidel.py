@@ -138,7 +138,7 @@ class GaussSeidelSolver:
         else:
             status = SolveStatus.MAX_ITERATIONS
             detail = (f"last sweep changed a contact velocity by {worst / v_load:.2e} of the "
-                      f"load speed {v_load:.3g} m/s > {s.tolerance:.0e} after {sweeps} sweeps")
+                      f"load speed {v_load:.3g} m/s > {s.tolerance:.2g} after {sweeps} sweeps")
         return SolveResult(x=x, impulse=gamma, iterations=sweeps, status=status,
                            residual=measures["relative"], violation=measures["cone"],
                            detail=detail)

@@ -30,7 +30,8 @@ import numpy as np
 
 from . import _interior_point_kernels as kernels
 from ._dual_kernels import cone_violation, row_norms_squared
-from .dual_solver import _cone_data, _reference_velocity, residual_scale_omega
+from .dual_solver import _cone_data, reference_velocity, residual_scale_omega, \
+    velocity_bound
 from .solver import SolveResult, SolveStatus, free_flight
 
 _STATUS = {kernels.CONVERGED: SolveStatus.SOLVED,
@@ -106,15 +107,6 @@ def _cone_layout(qp, exact, mu):
     return d, np.ascontiguousarray(cone_start, np.int64), cone_of_row, block_offset
 
 
-def _velocity_bound(qp, row_norms_squared) -> float:
-    """|x| of no physical answer exceeds this: ten times what the free flight and the
-    largest separation the bounds ask for, through the stiffest row, take (the radius within
-    which a Farkas certificate must rule out every velocity before it is believed)."""
-    positive = row_norms_squared[row_norms_squared > 0.0]
-    weakest = float(np.sqrt(positive.min())) if positive.size else 1.0
-    return 10.0 * (float(np.linalg.norm(qp.q)) + float(np.linalg.norm(qp.lower)) / weakest)
-
-
 class InteriorPointSolver:
     """Primal-dual interior point with a matrix-free PCG inner solve, on eq. (16) or (18).
     `Simulation(model, state, h, solver=InteriorPointSolver(), cone="exact")`."""
@@ -153,9 +145,9 @@ class InteriorPointSolver:
         row_norms_squared(qp.col_ptr, qp.row_index, qp.values, n_rows, work)
         diagonal = d * d * work
         theta = float(diagonal.mean()) if diagonal.max(initial=0.0) > 0.0 else 1.0
-        velocity_bound = _velocity_bound(qp, work)
+        bound = velocity_bound(qp, work)
         omega = residual_scale_omega(qp, work)
-        v_ref = _reference_velocity(qp, work)
+        v_ref = reference_velocity(qp, work)
         threshold = s.tolerance * v_ref
         warm = bool(s.warm_start and warm_impulse.shape[0] == n_rows
                     and np.all(np.isfinite(warm_impulse)) and np.any(warm_impulse != 0.0))
@@ -165,7 +157,7 @@ class InteriorPointSolver:
             return kernels.interior_point(
                 qp.col_ptr, qp.row_index, qp.values, qp.q, qp.lower, d, cone_start, bbt, chol,
                 row_start, block_offset, cone_of_row, eta, row_start, mu, exact, omega,
-                threshold, velocity_bound, budget, s.cg_factor, s.cg_max_iterations, rows,
+                threshold, bound, budget, s.cg_factor, s.cg_max_iterations, rows,
                 cols)
 
         iterations, cg_total, code = 0, 0, kernels.MAX_ITERATIONS
@@ -208,7 +200,7 @@ class InteriorPointSolver:
         how = "stalled" if code == kernels.STALLED else "stopped"
         detail = {SolveStatus.SOLVED: "",
                   SolveStatus.MAX_ITERATIONS: f"{how} at relative residual {relative:.2e} > "
-                                              f"{s.tolerance:.0e} after {iterations} "
+                                              f"{s.tolerance:.2g} after {iterations} "
                                               f"iterations",
                   SolveStatus.INFEASIBLE: "Farkas certificate: impulses in the cones that "
                                           "do no work on the bodies but would on the bounds",

@@ -18,8 +18,9 @@ _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
 # OSQP catches SIGINT during a solve (Python's handler never sees it) and returns this status;
 # the retry would clear it, so a Ctrl-C is passed on here as Python's KeyboardInterrupt
 _INTERRUPTED = int(osqp.SolverStatus.OSQP_SIGINT)
-_INFEASIBLE = {int(osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE),
-               int(osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE)}
+# a proof of infeasibility (SolveStatus.INFEASIBLE, which the stepper takes as final); its
+# "inaccurate" variant is none, and fails the solve (the stepper's fallback then looks again)
+_INFEASIBLE = int(osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE)
 _MAX_ITERATIONS = int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
 
 
@@ -115,7 +116,7 @@ class OSQPSolver:
             status = SolveStatus.FAILED
         elif code == _SOLVED:
             status = SolveStatus.SOLVED
-        elif code in _INFEASIBLE:
+        elif code == _INFEASIBLE:
             status = SolveStatus.INFEASIBLE
         elif code == _MAX_ITERATIONS:
             status = SolveStatus.MAX_ITERATIONS
