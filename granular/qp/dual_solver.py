@@ -319,8 +319,8 @@ def scale_warm_start(qp, gamma: np.ndarray, x: np.ndarray) -> float:
 
 
 def farkas_rays(w, gamma):
-    """The rays a missed attempt offers as Farkas certificates (DualSolver.solve projects
-    each on the cones), in w["candidate"], scratch once the attempt is over: APGD's last
+    """The rays a missed attempt offers as Farkas certificates (DualSolver._farkas_test
+    projects each on the cones), in w["candidate"], scratch once the attempt is over: APGD's last
     extrapolated point y less the best iterate gamma (on a bed whose few jammed contacts are
     infeasible the bed's own loads, which both carry, cancel: on a tapped bed's step 0.033
     against 0.117 of |A^T ray|), then y itself (impulses grown until the natural map
@@ -417,22 +417,17 @@ class DualSolver:
                 exact, gamma, lipschitz, omega, False, threshold, budget,
                 *self._loop(w), friction_weight(s))
 
-        def certifies(ray):
-            kernels.project(ray, ray, qp.row_start, mu, exact)
+        def transpose(ray, out):
             kernels.transpose_times_minus(qp.col_ptr, qp.row_index, qp.values, ray,
-                                          np.zeros(qp.n_vars), w["x_c"])
-            return farkas_certified(qp, kernels.dot(qp.lower, ray), w["x_c"], ray, exact,
-                                    threshold, w["work"])
+                                          np.zeros(qp.n_vars), out)
 
-        def infeasible():
-            return any(certifies(ray) for ray in farkas_rays(w, gamma))
-
+        infeasible = self._farkas_test(qp, w, gamma, mu, exact, qp.lower, None, transpose,
+                                       threshold)
         iterations, residual, converged, proved = self._attempts("csc", run, estimate,
                                                                  infeasible)
         violation = kernels.cone_violation(w["g"], qp.row_start, mu, exact)
-        rounded = self._rounded_away(converged, violation, threshold)
-        if rounded:
-            converged, proved = False, infeasible()
+        converged, proved, rounded = self._judged(converged, proved, violation, threshold,
+                                                  infeasible)
         return self._result(w["x"], gamma, iterations, converged, proved, rounded,
                             residual / v_ref, violation)
 
@@ -532,35 +527,54 @@ class DualSolver:
                                  w["x"], w["x_c"], w["g"], w["g_y"], w["g_c"], w["y"],
                                  w["candidate"], w["best"], partial)
 
-        def certifies(ray):
-            kernels.project(ray, ray, qp.row_start, cone_mu, cone)
-            kernels_.transpose_times_minus(*ops, ray, np.zeros(qp.n_vars), w["x_c"], partial)
-            # in the scaled variables: l.gamma = (D l).(D^-1 gamma), A^T gamma = (D A)^T ...
-            return farkas_certified(qp, kernels.dot(lower, ray), w["x_c"], ray * scale, cone,
-                                    threshold, w["work"])
+        def transpose(ray, out):
+            kernels_.transpose_times_minus(*ops, ray, np.zeros(qp.n_vars), out, partial)
 
-        def infeasible():
-            return any(certifies(ray) for ray in farkas_rays(w, gamma))
-
+        # in the scaled variables: l.gamma = (D l).(D^-1 gamma), A^T gamma = (D A)^T D^-1 gamma
+        infeasible = self._farkas_test(qp, w, gamma, cone_mu, cone, lower, scale, transpose,
+                                       threshold)
         iterations, residual, converged, proved = self._attempts(form, run, estimate,
                                                                  infeasible)
         w["g"] *= inverse             # the contact velocities A x - l of the answer
         violation = kernels.cone_violation(w["g"], qp.row_start, mu, cone)
-        rounded = self._rounded_away(converged, violation, threshold)
-        if rounded:     # (before gamma leaves the scaled variables infeasible() works in)
-            converged, proved = False, infeasible()
+        # (before gamma leaves the scaled variables infeasible() works in)
+        converged, proved, rounded = self._judged(converged, proved, violation, threshold,
+                                                  infeasible)
         gamma *= scale
         return self._result(w["x"], gamma, iterations, converged, proved, rounded,
                             residual / v_ref, violation)
 
-    def _rounded_away(self, converged: bool, violation: float, threshold: float) -> bool:
-        """Whether a converged solve met its threshold only by rounding (ROUNDED_AWAY)."""
+    @staticmethod
+    def _farkas_test(qp, w, gamma, mu, exact, lower, scale, transpose, threshold):
+        """infeasible() for _attempts: whether one of farkas_rays, projected on the
+        iteration's cones (mu, exact) and with transpose(ray, out) its A^T, proves the rows
+        infeasible (farkas_certified); lower and scale (None: 1) as the iteration has
+        them."""
+        def infeasible():
+            for ray in farkas_rays(w, gamma):
+                kernels.project(ray, ray, qp.row_start, mu, exact)
+                transpose(ray, w["x_c"])
+                impulse = ray if scale is None else ray * scale
+                if farkas_certified(qp, kernels.dot(lower, ray), w["x_c"], impulse, exact,
+                                    threshold, w["work"]):
+                    return True
+            return False
+        return infeasible
+
+    def _judged(self, converged, proved, violation, threshold, infeasible):
+        """(converged, proved infeasible, rounded): a converged solve whose answer leaves the
+        rows outside the cones by more than ROUNDED_AWAY allows met its threshold only by
+        rounding, is not converged, and infeasible() decides whether it proved the rows
+        infeasible instead."""
         allowed = ROUNDED_AWAY * threshold / np.sqrt(friction_weight(self.settings))
-        return converged and violation > allowed
+        rounded = converged and violation > allowed
+        if rounded:
+            converged, proved = False, infeasible()
+        return converged, proved, rounded
 
     def _result(self, x, gamma, iterations, converged, proved, rounded, relative, violation):
-        """The SolveResult: solved, proved infeasible, diverged (rounded), or short of the
-        tolerance."""
+        """The SolveResult: solved, proved infeasible, diverged (rounded: _judged), or short
+        of the tolerance."""
         s = self.settings
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(gamma))):
             status, detail = SolveStatus.FAILED, "non-finite iterate"
