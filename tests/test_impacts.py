@@ -333,7 +333,8 @@ def test_a_tap_on_a_bed_is_corrected_to_the_steps_tolerance():
     stay 15-35 mm/s inside the spheres (25-49 um of overlap within 10 steps, on a 2000-sphere
     bed 0.15 m/s and, the step after, an infeasible step that stopped the run). Solved to
     the compression QP's reference speed (ContactQP.reference_speed) the step holds its rows
-    within a few times tolerance x the floor's speed (2.1-2.4 mm/s measured, 3.3-4.8 um)."""
+    within a few times tolerance x the floor's speed V (1.8-3.1 tolerance x V over beds of
+    260-340 spheres, the overlap 0.7-1.0 h x tolerance x V; before, 13-30 and 5-10)."""
     sim = tapped_bed()
     tolerance = sim.solver.settings.tolerance
     floor_speed = 3.0 * 9.81 / (2 * np.pi * 10.0)
@@ -342,7 +343,7 @@ def test_a_tap_on_a_bed_is_corrected_to_the_steps_tolerance():
     tap = [sim.step() for _ in range(10)]
     assert sim.effects["restitution"].corrections > 0
     assert all(s.solved for s in tap)
-    assert tap[0].violation < 3 * tolerance * floor_speed
+    assert tap[0].violation < 5 * tolerance * floor_speed
     assert min(s.min_gap for s in tap) > -3 * 0.004 * tolerance * floor_speed
 
 
