@@ -119,6 +119,40 @@ def test_a_shallow_wedge_over_ranks_is_solved_without_its_recovery(tmp_path):
     np.testing.assert_allclose(got["after"], got["before"], rtol=0, atol=1e-7)
 
 
+def test_distributed_dual_does_not_call_diverged_impulses_solved():
+    """As on one rank (test_interior_point's squeezed rows): x >= 1 and -x >= 1 have no
+    velocity; the impulses grow until the natural map rounds to 0 (1.8e16 after 320
+    iterations), which read "solved" with the rows 1 m/s apart. One rank, its reductions
+    the identity (no MPI needed), no halo."""
+    from granular.parallel.distributed_dual import DistributedDual
+    from granular.qp import SolveStatus
+    from test_interior_point import one_variable_qp
+
+    class OneRank(DistributedDual):
+        def _sum(self, *values):
+            return np.array(values, float)
+
+        def _max(self, value):
+            return float(value)
+
+    class Alone:
+        def Get_size(self):
+            return 1
+
+    class NoHalo:
+        def sum_into_owners(self, x):
+            pass
+
+        def copy_to_ghosts(self, x):
+            pass
+
+    qp = one_variable_qp([1.0, -1.0], [1.0, 1.0])
+    result = OneRank(Alone(), tolerance=1e-6).solve(qp, np.zeros(2), NoHalo(),
+                                                    np.ones(1, bool), np.arange(2))
+    assert result.status is SolveStatus.MAX_ITERATIONS and not result.solved
+    assert "diverged" in result.detail and result.violation == pytest.approx(1.0)
+
+
 def test_grid_cuts_the_least_area():
     assert choose_grid([4.0, 1.0], 4) == (4, 1)          # a wide 2D bed: cuts across x
     assert choose_grid([1.0, 1.0, 1.0], 8) == (2, 2, 2)

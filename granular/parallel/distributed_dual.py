@@ -28,8 +28,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..qp import _dual_kernels as kernels
-from ..qp.dual_solver import (DualSettings, _cone_data, _largest, friction_weight,
-                              stopping_threshold)
+from ..qp.dual_solver import (DualSettings, _cone_data, _largest, diverged,
+                              friction_weight, rounded_away, stopping_threshold)
 from ..qp.solver import SolveResult, SolveStatus
 
 
@@ -146,6 +146,8 @@ class DistributedDual:
         finite = self._sum(float(np.all(np.isfinite(x)) and np.all(np.isfinite(gamma))))[0]
         if finite < self.comm.Get_size():
             status, detail = SolveStatus.FAILED, "non-finite iterate"
+        elif rounded_away(s, converged, violation, threshold):   # as on one rank
+            status, detail = SolveStatus.MAX_ITERATIONS, diverged(relative, violation)
         elif converged:
             status, detail = SolveStatus.SOLVED, ""
         else:

@@ -226,6 +226,19 @@ def stopping_threshold(tolerance: float, v_ref: float, omega: float, q_max: floa
 ROUNDED_AWAY = 10.0
 
 
+def rounded_away(settings: DualSettings, converged: bool, violation: float,
+                 threshold: float) -> bool:
+    """Whether a converged solve met its threshold only by rounding (ROUNDED_AWAY)."""
+    allowed = ROUNDED_AWAY * threshold / np.sqrt(friction_weight(settings))
+    return converged and violation > allowed
+
+
+def diverged(relative: float, violation: float) -> str:
+    """The status detail of a solve that rounded_away."""
+    return (f"the impulses diverged: the residual rounded to {relative:.2e} with the rows "
+            f"{violation:.2e} m/s outside the cones")
+
+
 def reference_velocity(qp, work=None) -> float:
     """v_ref = max(|l|_inf, |A (-q)|_inf), or the QP's reference_speed where it has one."""
     if qp.reference_speed is not None:
@@ -566,8 +579,7 @@ class DualSolver:
         rows outside the cones by more than ROUNDED_AWAY allows met its threshold only by
         rounding, is not converged, and infeasible() decides whether it proved the rows
         infeasible instead."""
-        allowed = ROUNDED_AWAY * threshold / np.sqrt(friction_weight(self.settings))
-        rounded = converged and violation > allowed
+        rounded = rounded_away(self.settings, converged, violation, threshold)
         if rounded:
             converged, proved = False, infeasible()
         return converged, proved, rounded
@@ -585,9 +597,7 @@ class DualSolver:
             detail = (f"Farkas certificate after {iterations} iterations: impulses in the "
                       f"cones that do no work on the bodies but would on the bounds")
         elif rounded:
-            status = SolveStatus.MAX_ITERATIONS
-            detail = (f"the impulses diverged: the residual rounded to {relative:.2e} with "
-                      f"the rows {violation:.2e} m/s outside the cones")
+            status, detail = SolveStatus.MAX_ITERATIONS, diverged(relative, violation)
         else:
             status = SolveStatus.MAX_ITERATIONS
             detail = f"relative residual {relative:.2e} > {s.tolerance:.2g}"
