@@ -326,12 +326,16 @@ def test_interrupt_and_resume_over_rank_counts(tmp_path):
     wait_for_steps(out / "log.jsonl", stopped + 1, process)
     signal_ranks(process, signal.SIGKILL)
     assert read_trajectory(out).frame_count >= stopped + 2
-    final = (stopped + 3) / 10
+    # the resume starts from the last checkpoint: the stopped run's, or the one the killed run
+    # wrote every checkpoint_frames frames where the kill came that late (a busy machine: the
+    # run was 3 steps past the log line waited for)
+    start = int(read_checkpoint(out)["step_count"])
+    final = (start + 3) / 10
     resume(out, quiet=True, overrides=[f"run.duration={final}"])
     assert not (out / "checkpoint_parts").exists() or \
         not any((out / "checkpoint_parts").iterdir())
     trajectory = read_trajectory(out)
-    assert trajectory.frame_count == stopped + 4
+    assert trajectory.frame_count == start + 4
     assert_same_trajectory(trajectory, one_rank_run(tmp_path, final))
 
 
