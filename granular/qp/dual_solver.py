@@ -259,17 +259,15 @@ def velocity_bound(qp, row_norms_squared) -> float:
     return 10.0 * (float(np.linalg.norm(qp.q)) + float(np.linalg.norm(qp.lower)) / weakest)
 
 
-def farkas_certified(qp, lower_dot: float, transposed: np.ndarray, impulse: np.ndarray,
-                     exact: bool, threshold: float, work: np.ndarray) -> bool:
-    """Whether impulses in the cones (lower_dot = l.impulse, transposed = A^T impulse; exact:
-    a contact's rows are one cone, else each row its own) prove the rows infeasible by more
-    than the stopping threshold (_dual_kernels.farkas_proves, the interior point's
-    certificate too)."""
-    kernels.row_norms_squared(qp.col_ptr, qp.row_index, qp.values, qp.n_rows, work)
-    blocks = qp.row_start if exact else np.arange(qp.n_rows + 1)
+def farkas_certified(lower_dot: float, transposed: np.ndarray, impulse: np.ndarray,
+                     blocks: np.ndarray, bound: float, threshold: float) -> bool:
+    """Whether impulses in the cones blocks[c]:blocks[c + 1] (lower_dot = l.impulse,
+    transposed = A^T impulse) prove the rows infeasible by more than the stopping threshold
+    for every velocity up to `bound` (velocity_bound; _dual_kernels.farkas_proves, the
+    interior point's certificate too)."""
     return bool(kernels.farkas_proves(lower_dot, float(np.linalg.norm(transposed)),
-                                      kernels.block_norm_sum(impulse, blocks),
-                                      velocity_bound(qp, work), threshold))
+                                      kernels.block_norm_sum(impulse, blocks), bound,
+                                      threshold))
 
 
 def with_body_form(ops, blocks: ContactBlocks):
@@ -564,12 +562,17 @@ class DualSolver:
         infeasible (farkas_certified); lower and scale (None: 1) as the iteration has
         them."""
         def infeasible():
+            # a contact's rows are one cone (exact), else each row its own
+            blocks = qp.row_start if exact else np.arange(qp.n_rows + 1)
+            kernels.row_norms_squared(qp.col_ptr, qp.row_index, qp.values, qp.n_rows,
+                                      w["work"])
+            bound = velocity_bound(qp, w["work"])
             for ray in farkas_rays(w, gamma):
                 kernels.project(ray, ray, qp.row_start, mu, exact)
                 transpose(ray, w["x_c"])
                 impulse = ray if scale is None else ray * scale
-                if farkas_certified(qp, kernels.dot(lower, ray), w["x_c"], impulse, exact,
-                                    threshold, w["work"]):
+                if farkas_certified(kernels.dot(lower, ray), w["x_c"], impulse, blocks, bound,
+                                    threshold):
                     return True
             return False
         return infeasible
