@@ -35,7 +35,7 @@ from .io.step_log import StepLog
 from .observables import has_intruder
 from .parallel.run import world
 from .qp import check_threads, solver_by_name
-from .qp.auto import auto_cone
+from .qp.auto import auto_choice, auto_cone, auto_overlap_recovery
 from .scene.from_config import build_scene
 
 
@@ -55,11 +55,27 @@ def resolved_cone(run: dict, model) -> str:
     return auto_cone(model.dim, run["solver"]["name"], RollingResistance.wanted(model))
 
 
+def resolved_overlap_recovery(run: dict, model, distributed: bool) -> float:
+    """run.overlap_recovery, null resolved for the run's solver (qp/auto.py's
+    auto_overlap_recovery; `auto` stands for auto_choice's solver, a run over MPI ranks
+    solves with the distributed dual solver)."""
+    if run["overlap_recovery"] is not None:
+        return run["overlap_recovery"]
+    rolling = RollingResistance.wanted(model)
+    name = "dual" if distributed else run["solver"]["name"]
+    if name == "auto":
+        name = auto_choice(model.dim, run["step_size"], rolling)[0]
+    return auto_overlap_recovery(model.dim, name, rolling)
+
+
 def make_simulation(config: dict, model, state, comm=None) -> Simulation:
     """The run's stepper; comm: the ranks of a run over MPI, which share one simulation
-    (parallel/stepper.py's DistributedSimulation, the same interface). run.cone 'auto' is
-    resolved in config (resolved_cone), so that config.yaml says which cone the run solves."""
+    (parallel/stepper.py's DistributedSimulation, the same interface). run.cone 'auto' and
+    run.overlap_recovery null are resolved in config (resolved_cone,
+    resolved_overlap_recovery), so that config.yaml says what the run solves."""
     config["run"]["cone"] = resolved_cone(config["run"], model)
+    config["run"]["overlap_recovery"] = resolved_overlap_recovery(config["run"], model,
+                                                                  comm is not None)
     if comm is not None:
         from .parallel.run import make_distributed
         return make_distributed(comm, config, model, state)
@@ -96,6 +112,7 @@ def step_settings(run: dict) -> StepSettings:
     return StepSettings(
         step_size=run["step_size"], epsilon=run["epsilon"], cone=run["cone"],
         cone_facets=run["cone_facets"], max_recovery_speed=run["max_recovery_speed"],
+        overlap_recovery="auto" if run["overlap_recovery"] is None else run["overlap_recovery"],
         adaptive_epsilon=run["adaptive_epsilon"], friction_model=run["friction_model"],
         recheck_contacts=run["recheck_contacts"],
         domain=None if domain["lower"] is None else (domain["lower"], domain["upper"]),

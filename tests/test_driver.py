@@ -64,6 +64,20 @@ def _ball_config(dim, rolling=0.0, **run):
             "output": {"vtk": False, "plots": False}}
 
 
+@pytest.mark.parametrize("dim, run, share", [
+    (3, {}, 0.5),                                          # auto: the dual solver in 3D
+    (3, {"solver": {"name": "dual"}}, 0.5),
+    (3, {"overlap_recovery": 1.0}, 1.0),                   # a share given is kept
+    (3, {"solver": {"name": "clarabel"}}, 1.0),            # tight solvers: eq. 16 as it is
+    (3, {"rolling": 1e-4}, 1.0),                           # rolling rows: not measured
+    (2, {}, 1.0),                                          # 2D: not measured
+])
+def test_the_overlap_recovery_a_run_takes_is_recorded(tmp_path, dim, run, share):
+    out = driver.run(_ball_config(dim, **run), tmp_path / "run", quiet=True)
+    recorded = yaml.safe_load((out / "config.yaml").read_text())["run"]["overlap_recovery"]
+    assert recorded == share
+
+
 @pytest.mark.parametrize("dim, run, cone", [
     (3, {}, "exact"),                                      # 3D: the exact cone's cheap steps
     (3, {"rolling": 1e-4}, "polyhedral"),                  # rolling rows are facets

@@ -12,7 +12,9 @@ x = M^(1/2) v, then polished to the exact active set) and Clarabel (1e-8); a sol
 stops at a relative natural-map residual (dual, interior_point, gauss_seidel: qp/solver.py)
 promises velocities to tolerance x v_ref, v_ref the step's reference speed (the largest
 bound or free-flight approach speed of its rows), so `speed_error(sim, v_ref)` adds that to
-the bound, and h x that per step to a position bound. The accuracy bounds thus stay as tight
+the bound, and `overlap_error(sim, v_ref)` to a position bound: h x that, over the share of
+an overlap a step undoes (`overlap_recovery`, 0.5 for the dual solver in 3D: the overlaps
+its error leaves settle 1 / share deeper). The accuracy bounds thus stay as tight
 as they were for OSQP. Where a 3D pile's rows include contacts not yet touching, their
 bounds (gap / h, up to the reach / h: `reach_speed`) are its largest, and set v_ref.
 
@@ -22,6 +24,7 @@ angles and step sizes); here only the variant sliding INTO contact is added.
 """
 from __future__ import annotations
 
+import dataclasses
 import errno
 import json
 import os
@@ -42,6 +45,7 @@ from granular.config import load_config
 from granular.scene.from_config import build_scene
 from granular.io.hdf5 import TrajectoryWriter, committed_frames, open_trajectory
 from granular.paper import PlanarSimulation, PlanarSystem, Plane, bar
+from granular.integrate import StepSettings
 from granular.qp import QPAssembler, solver_by_name
 from granular.qp.osqp_solver import OSQPSettings, OSQPSolver
 
@@ -91,6 +95,13 @@ def speed_error(sim, v_ref: float) -> float:
         return 0.0
     solver = getattr(sim.solver, "inner", sim.solver)      # under the Coulomb fixed point
     return float(solver.settings.tolerance) * v_ref
+
+
+def overlap_error(sim, v_ref: float) -> float:
+    """The overlap (m) the running solver's velocity error builds at a contact whose step has
+    the reference speed v_ref: h x speed_error, over the share of an overlap a step undoes
+    (module docstring)."""
+    return sim.step_size * speed_error(sim, v_ref) / sim.settings.overlap_recovery
 
 
 def reach_speed(history, h: float) -> float:
@@ -181,10 +192,10 @@ def test_tall_stack_stays_at_rest(name, full_size):
            top_drift_m=drift, max_kinetic_energy_J=max(energy),
            penetration_m=float(-min(min_gap(sim.history), 0.0)))
     # at rest v_ref is one step's free fall, g h (module docstring)
-    error = speed_error(sim, G * 1e-3)
-    assert drift < 1e-7 * R_STACK / 0.05 * 10 + model.body_count * 1e-3 * error  # 1e-6 m
+    error, overlap = speed_error(sim, G * 1e-3), overlap_error(sim, G * 1e-3)
+    assert drift < 1e-7 * R_STACK / 0.05 * 10 + model.body_count * overlap  # 1e-6 m
     assert max(energy) < 1e-9 * potential_scale + 0.5 * model.mass.sum() * error**2
-    assert min_gap(sim.history) > -1e-7 - 1e-3 * error
+    assert min_gap(sim.history) > -1e-7 - overlap
 
 
 # ---- large mass ratios -----------------------------------------------------------------------
@@ -225,10 +236,10 @@ def test_mass_ratio_body_on_a_bed(ratio, full_size):
            max_iterations=max(s.iterations for s in history))
     # OSQP's tolerance 1e-6 is on x = M^(1/2) v: a light body's velocity is known to
     # 1e-6 / sqrt(m)
-    error = speed_error(sim, G * 1e-3)
-    assert abs(sink) < 1e-6 + 4 * 1e-3 * error
+    error, overlap = speed_error(sim, G * 1e-3), overlap_error(sim, G * 1e-3)
+    assert abs(sink) < 1e-6 + 4 * overlap
     assert speed < 1e-6 / np.sqrt(model.mass.min()) + error
-    assert min_gap(history) > -1e-6 * max(ratio, 1.0) ** 0.5 * 1e-2 - 1e-3 * error
+    assert min_gap(history) > -1e-6 * max(ratio, 1.0) ** 0.5 * 1e-2 - overlap
 
 
 def test_size_ratio_10_intruder_in_a_dense_bed(full_size):
@@ -256,7 +267,7 @@ def test_size_ratio_10_intruder_in_a_dense_bed(full_size):
     # the square-lattice bed gives way under it (it rearranges, as it would), but the
     # intruder never reaches the floor and nothing gains energy
     assert bottom > 4 * r
-    assert min_gap(history) > -1e-6 - 1e-3 * speed_error(sim, np.sqrt(2 * G * 0.01))
+    assert min_gap(history) > -1e-6 - overlap_error(sim, np.sqrt(2 * G * 0.01))
     assert sim.kinetic_energy() < 0.05 * model.mass[intruder] * G * big
 
 
@@ -291,7 +302,7 @@ def test_dense_pile_mu_1_settles_then_shaken(full_size):
            penetration_m=float(-min(min_gap(history), 0.0)),
            max_iterations=max(s.iterations for s in history))
     v_ref = max(wall_speed + G * h, reach_speed(history, h))
-    assert min_gap(history) > -1e-6 * r * 100 - h * speed_error(sim, v_ref)
+    assert min_gap(history) > -1e-6 * r * 100 - overlap_error(sim, v_ref)
     assert speed < 3 * wall_speed + G * shaking * h
 
 
@@ -302,7 +313,7 @@ def test_zero_friction_pile_settles_with_one_row_per_contact():
     history = run_checked(sim, 200)
     v_ref = max(v_ref, reach_speed(history, 1e-3))
     assert all(s.rows == s.contacts for s in history)
-    assert min_gap(history) > -1e-7 - 1e-3 * speed_error(sim, v_ref)
+    assert min_gap(history) > -1e-7 - overlap_error(sim, v_ref)
     energy = sim.kinetic_energy()
     report("zero friction pile (200 spheres)", kinetic_energy_end_J=energy,
            penetration_m=float(-min(min_gap(history), 0.0)))
@@ -330,7 +341,7 @@ def test_mixed_friction_per_material():
                      model.walls.material[np.maximum(contacts.wall, 0)])
     np.testing.assert_array_equal(contacts.mu, table[model.material[contacts.body_a], other])
     assert set(np.round(contacts.mu, 6)) >= {0.0, 0.3, 2.0}
-    assert min_gap(history) > -1e-7 - 1e-3 * speed_error(sim, v_ref)
+    assert min_gap(history) > -1e-7 - overlap_error(sim, v_ref)
     report("mixed mu pile (180 disks)", kinetic_energy_end_J=sim.kinetic_energy())
 
 
@@ -369,7 +380,7 @@ def test_deep_overlap_separates_at_most_at_the_recovery_speed(dim):
     assert pair_gap > -1e-9 and floor_gap > -1e-9      # separated within ~0.025/0.2 s
     # uncapped (the paper's eq. 16): the whole overlap in one step, |Phi|/h = 25 m/s
     model, state = overlapping_scene(dim, r, gravity=False)
-    free = Simulation(model, state, h)
+    free = Simulation(model, state, h, overlap_recovery=1.0)
     free.run(3)
     explosive = float(np.linalg.norm(state.velocity, axis=1).max())
     assert explosive > 0.5 * r / 2 / h
@@ -377,23 +388,69 @@ def test_deep_overlap_separates_at_most_at_the_recovery_speed(dim):
            max_speed_uncapped=explosive)
 
 
-def test_recovery_cap_is_in_both_kernels():
-    """The bounds of eq. (16) and eq. (18) alike: min(-Phi/h, cap) for Phi < 0, unchanged
-    for Phi >= 0."""
+def test_recovery_cap_and_share_are_in_both_kernels():
+    """The bounds of eq. (16) and eq. (18) alike (the CSC rows, and the exact cone's sphere
+    form): min(-share Phi/h, cap) for Phi < 0, -Phi/h for Phi >= 0."""
     model, state = overlapping_scene(3, 0.05)
     sim = Simulation(model, state, 1e-3)
     sim.step()
-    contacts = sim.contacts
+    # the floor contact at a gap of 1 mm instead: both signs
+    contacts = dataclasses.replace(sim.contacts, gap=sim.contacts.gap * np.array([1.0, -0.04]))
+    assert contacts.gap[0] < 0 < contacts.gap[1]
     for cone, facets in (("polyhedral", 8), ("exact", 3)):
         for cap in (None, 0.2):
-            assembler = QPAssembler(model, facets, cone, max_recovery_speed=cap)
-            qp = assembler.assemble(contacts, 1e-3, np.zeros(assembler.n_vars),
-                                    np.zeros((model.walls.count, 3)), False)
-            expected = -contacts.gap / 1e-3
-            if cap is not None:
-                expected = np.minimum(expected, cap)
-            normal_rows = qp.row_start[:-1] if cone == "exact" else qp.row_start[:-1]
-            np.testing.assert_allclose(qp.lower[normal_rows], expected, err_msg=f"{cone} {cap}")
+            for share in (1.0, 0.3):
+                assembler = QPAssembler(model, facets, cone, max_recovery_speed=cap,
+                                        overlap_recovery=share)
+                qp = assembler.assemble(contacts, 1e-3, np.zeros(assembler.n_vars),
+                                        np.zeros((model.walls.count, 3)), False)
+                gap = contacts.gap
+                expected = np.where(gap < 0, -share * gap / 1e-3, -gap / 1e-3)
+                if cap is not None:
+                    expected = np.minimum(expected, cap)
+                np.testing.assert_allclose(qp.lower[qp.row_start[:-1]], expected,
+                                           err_msg=f"{cone} cap {cap} share {share}")
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("share", [1.0, 0.5, 0.25])
+def test_an_overlap_separates_at_its_share_of_the_recovery_speed(dim, share):
+    """overlap_recovery = share: the first step asks that share of each overlap back, so a
+    body half a radius into the floor and a pair overlapping by as much separate at share x
+    |Phi| / h; without gravity they keep that speed and are apart after 1 / share steps,
+    still overlapping by (1 - k share) |Phi| after k < 1 / share steps."""
+    h, r = 1e-3, 0.05
+    overlap = 0.5 * r
+    model, state = overlapping_scene(dim, r, gravity=False)
+    sim = Simulation(model, state, h, solver="clarabel", overlap_recovery=share)
+    assert sim.settings.overlap_recovery == share
+    speed = share * overlap / h
+    for k in range(1, round(1 / share) + 1):
+        sim.step()
+        assert sim.history[-1].solved
+        assert state.velocity[2, -1] == pytest.approx(speed, rel=1e-6)
+        assert state.velocity[1, 0] - state.velocity[0, 0] == pytest.approx(speed, rel=1e-6)
+        left = max(1.0 - k * share, 0.0) * overlap
+        pair_gap = np.linalg.norm(state.position[1] - state.position[0]) - 2 * r
+        assert state.position[2, -1] - r == pytest.approx(-left, abs=1e-9)
+        assert pair_gap == pytest.approx(-left, abs=1e-9)
+
+
+def test_overlap_recovery_auto_is_half_for_the_3d_dual_solver_and_1_elsewhere():
+    """auto_overlap_recovery, as the Simulation resolves it: the dual solver's loose solves in
+    3D (without rolling resistance) get 0.5; 2D, the reference solvers, a share given, 1 or
+    what was given. Bad shares are refused, naming the field."""
+    for dim, solver, asked, share in ((3, "dual", "auto", 0.5), (3, "auto", "auto", 0.5),
+                                      (3, "dual", 1.0, 1.0), (3, "clarabel", "auto", 1.0),
+                                      (3, "osqp", "auto", 1.0), (2, "dual", "auto", 1.0),
+                                      (2, "dual", 0.5, 0.5)):
+        model, state = overlapping_scene(dim)
+        sim = Simulation(model, state, 1e-3, solver=solver, overlap_recovery=asked)
+        assert sim.settings.overlap_recovery == share, (dim, solver, asked)
+        assert sim.settings.recovery == (share, np.inf)
+    for bad in (0, 0.0, -0.5, 1.5, True, "half", None):
+        with pytest.raises(ValueError, match="overlap_recovery"):
+            StepSettings(step_size=1e-3, overlap_recovery=bad)
 
 
 def bad_generator_pack(mu=0.5, r=0.02):
@@ -435,7 +492,7 @@ def test_bad_generator_pack_separates_without_explosion():
     report("bad generator pack (80 disks)", deepest_initial_overlap_m=initial,
            max_speed_capped=float(capped), cap=cap, max_speed_uncapped=uncapped,
            penetration_end_m=float(-min(final, 0.0)))
-    assert initial > r / 2 and final > -1e-6 - h * speed_error(sim, cap)
+    assert initial > r / 2 and final > -1e-6 - overlap_error(sim, cap)
     assert uncapped > 5 * capped
 
 
@@ -445,7 +502,8 @@ def test_fast_body_does_not_tunnel_into_a_wall(dim):
     """200 m/s at h = 1e-3 moves 0.2 m per step, 16x eps (a quarter radius of 5 cm): the
     per-step eps = max(eps, h * approach speed) sees the wall in time and the body stops at
     it. With the margin fixed (adaptive_epsilon=False) the wall is seen only once the body
-    is 3 cm deep in it, and -Phi/h throws it back at 80 m/s: the test of the test."""
+    is 3 cm deep in it, and -Phi/h throws it back at 80 m/s: the test of the test (eq. 16's
+    whole overlap a step, overlap_recovery 1, whatever the solver's own share)."""
     r, speed, h = 0.05, 200.0, 1e-3
     results = {}
     for adaptive in (True, False):
@@ -459,11 +517,11 @@ def test_fast_body_does_not_tunnel_into_a_wall(dim):
         e[0] = 1.0
         scene.add_plane(np.zeros(dim), e)
         model, state = scene.build()
-        sim = Simulation(model, state, h, adaptive_epsilon=adaptive)
+        sim = Simulation(model, state, h, adaptive_epsilon=adaptive, overlap_recovery=1.0)
         gaps = []
         sim.run(20, callback=lambda s, _: gaps.append(s.state.position[0, 0] - r))
         results[adaptive] = (min(gaps), float(np.abs(state.velocity).max()))
-    penetration_allowed = 1e-9 + h * speed_error(sim, speed)
+    penetration_allowed = 1e-9 + overlap_error(sim, speed)
     assert results[True][0] > -penetration_allowed and results[True][1] < 1e-5 * speed
     assert results[False][0] < -0.02 and results[False][1] > 50.0
     report(f"fast impact on a wall {dim}D", speed=speed, eps_over_h=0.0125 / h,
@@ -507,7 +565,7 @@ def test_step_size_extremes_column_rests_and_ball_lands(h):
     drift = float(np.abs(state.position - start).max())
     # at rest v_ref is the free fall of one step, g h; each of the column's contacts may be
     # off by h x the velocity error
-    assert drift < 1e-8 + count * h * speed_error(sim, G * h)
+    assert drift < 1e-8 + count * overlap_error(sim, G * h)
     scene = Scene(dim=2)
     scene.add_body([0.0, 0.3], 0.05)
     scene.add_plane([0.0, 0.0], [0.0, 1.0])
@@ -517,10 +575,10 @@ def test_step_size_extremes_column_rests_and_ball_lands(h):
     history = run_checked(sim, steps)
     impact = np.sqrt(2 * G * 0.25)
     # the landing step's reference speed is its free-flight approach, the impact plus g h
-    assert min(s.min_gap for s in history) > -1e-9 - h * speed_error(sim, impact + G * h)
+    assert min(s.min_gap for s in history) > -1e-9 - overlap_error(sim, impact + G * h)
     if h * steps >= 0.3:
         resting = speed_error(sim, G * h)
-        assert state.position[0, 1] == pytest.approx(0.05, abs=1e-9 + h * resting)
+        assert state.position[0, 1] == pytest.approx(0.05, abs=1e-9 + overlap_error(sim, G * h))
         assert abs(state.velocity[0, 1]) < 1e-9 + resting
 
 
@@ -564,7 +622,7 @@ def test_coincident_centres_separate_vertically(dim):
     run_checked(sim, 600)
     # defined behaviour: the normal of coincident centres is the vertical, the pair ends
     # stacked on the floor, one on the other
-    error = h * speed_error(sim, cap)
+    error = overlap_error(sim, cap)
     np.testing.assert_allclose(np.sort(state.position[:, -1]), [0.05, 0.15],
                                atol=1e-7 + error)
     np.testing.assert_allclose(state.position[:, :-1], 0.0, atol=1e-9 + error)
@@ -580,7 +638,7 @@ def test_body_exactly_on_a_wall_stays_exactly():
     sim = Simulation(model, state, h)
     run_checked(sim, 100)
     np.testing.assert_allclose(state.position[:, 2], [0.05, 0.0],
-                               atol=1e-12 + h * speed_error(sim, G * h))
+                               atol=1e-12 + overlap_error(sim, G * h))
 
 
 def jammed_column(dim, overlap_fraction, cone):

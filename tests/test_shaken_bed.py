@@ -47,7 +47,8 @@ def test_too_narrow_a_bed_is_refused():
 
 
 def test_a_captured_moment_continues_the_run_it_came_from(tmp_path):
-    sim = shaken_bed_simulation(250, "dual", tolerance=1e-2)
+    # the captures' own overlap recovery (capture_shaken_bed: eq. 16 as it is)
+    sim = shaken_bed_simulation(250, "dual", tolerance=1e-2, overlap_recovery=1.0)
     sim.run(12)
     capture = _capture(sim, 250, 0, "resting")
     _write_capture(tmp_path / "c.npz", dict(resting=capture, shaken=capture), "test")

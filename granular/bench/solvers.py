@@ -292,9 +292,10 @@ def _bed_packing(model, state, floor_z):
 
 
 def bed_run(n, settle, shakes, solver, cone="exact", tolerance=None, max_iterations=None,
-            budget_seconds=np.inf, rolling=0.0):
+            budget_seconds=np.inf, rolling=0.0, overlap_recovery="auto"):
     """One run of the shaken bed from its initial lattice: settle, then `shakes` shakes;
-    rolling: every pair's rolling friction mu_r [m] (then cone must be polyhedral).
+    rolling: every pair's rolling friction mu_r [m] (then cone must be polyhedral);
+    overlap_recovery: StepSettings' (the run's resolved share is in the result).
     Returns costs and observables; a run past `budget_seconds` stops there and keeps only
     its cost per simulated second (observables None)."""
     from .step import SHAKEN_BED_STEP
@@ -302,7 +303,8 @@ def bed_run(n, settle, shakes, solver, cone="exact", tolerance=None, max_iterati
     model, state = shaken_bed(n, settle=settle, rolling_friction=rolling).build()
     sim = Simulation(model, state, step_size=SHAKEN_BED_STEP, cone=cone,
                      solver=make_solver(solver, tolerance, max_iterations, cone=cone,
-                                        rolling=rolling > 0.0))
+                                        rolling=rolling > 0.0),
+                     overlap_recovery=overlap_recovery)
     settle_steps = int(round(settle / SHAKEN_BED_STEP))
     total = settle_steps + int(round(shakes / (15.0 * SHAKEN_BED_STEP)))
     intruder = int(np.argmax(model.radius))
@@ -324,6 +326,7 @@ def bed_run(n, settle, shakes, solver, cone="exact", tolerance=None, max_iterati
     floor_z = float(model.walls.points_at(state.time)[floor, 2])
     statuses = [s.status for s in history]
     return dict(
+        overlap_recovery=sim.settings.overlap_recovery,
         seconds=seconds, steps=len(history), simulated=len(history) * SHAKEN_BED_STEP,
         seconds_per_simulated_second=seconds / (len(history) * SHAKEN_BED_STEP),
         solve_fraction=float(sum(s.seconds_solve for s in history)) / seconds,
@@ -375,8 +378,14 @@ def _bed_reference(n, settle, shakes, solver, tolerance, cache_dir, log, rolling
     return run
 
 
+def _family(row) -> tuple:
+    """The study's curve a row belongs to: its solver, cone and overlap recovery (None for
+    a row made without one)."""
+    return row["solver"], row["cone"], row.get("overlap_recovery")
+
+
 def bed_knees(rows):
-    """Per (solver, cone): the cheapest run whose every observable error is within what a
+    """Per (solver, cone, overlap recovery): the cheapest run whose every observable error is within what a
     user reads (BED_READING), or, for an observable the family's tightest run (smallest
     tolerance, then largest cap) does not read that well, within 1.5x of that run's error:
     what a tighter solve no longer changes is the runs' chaotic divergence, not the solver's
@@ -395,8 +404,8 @@ def bed_knees(rows):
         errors = [row[k] for k in BED_READING]
         row["score"] = None if None in errors else max(e / BED_READING[k] for k, e in
                                                       zip(BED_READING, errors))
-    for family in {(r["solver"], r["cone"]) for r in rows}:
-        runs = [r for r in rows if (r["solver"], r["cone"]) == family]
+    for family in {_family(r) for r in rows}:
+        runs = [r for r in rows if _family(r) == family]
         tightest = min(runs, key=lambda r: (r["tolerance"],
                                             -(r.get("max_iterations") or np.inf)))
         bound = dict(BED_READING) if tightest["score"] is None else \
@@ -412,23 +421,25 @@ def bed_accuracy_study(out_dir, size="default", tolerances=(1e-1, 1e-2, 3e-3, 1e
                        caps=(), families=None, reference=("clarabel", 1e-10),
                        budget_seconds=60.0, cache_dir="runs/bench_cache", log=print,
                        rolling=0.0):
-    """Every (solver, cone) of `families` (default: bed_solver_families()) at each tolerance,
-    and at each iteration cap in `caps` (tolerance 1e-12, so the cap binds), on the shaken
-    bed, with every pair's rolling friction `rolling` [m]; errors against the reference run.
+    """Every (solver, cone) of `families` (default: bed_solver_families()), or (solver, cone,
+    overlap recovery) (StepSettings'; 'auto' where not given), at each tolerance, and at each
+    iteration cap in `caps` (tolerance 1e-12, so the cap binds), on the shaken bed, with
+    every pair's rolling friction `rolling` [m]; errors against the reference run.
     Writes bed_work_precision.csv and .png (bed_rolling_work_precision.* with rolling)."""
     n, settle, shakes = BED_STUDY_SIZES[size]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     families = bed_solver_families(rolling > 0.0) if families is None else families
-    for solver, cone in families:  # compile outside the timings
-        bed_run(250, 0.01, 0.1, solver, cone, 1e-2, rolling=rolling)
+    families = [(*f, "auto") if len(f) == 2 else tuple(f) for f in families]
+    for solver, cone, share in families:  # compile outside the timings
+        bed_run(250, 0.01, 0.1, solver, cone, 1e-2, rolling=rolling, overlap_recovery=share)
     ref = _bed_reference(n, settle, shakes, *reference, cache_dir, log, rolling)
     rows = []
     settings = [(t, None) for t in tolerances] + [(1e-12, c) for c in caps]
-    for solver, cone in families:
+    for solver, cone, share in families:
         for tolerance, cap in settings:
             run = bed_run(n, settle, shakes, solver, cone, tolerance, cap, budget_seconds,
-                          rolling)
+                          rolling, share)
             row = dict(n=n, solver=solver, cone=cone, tolerance=tolerance, max_iterations=cap,
                        **{k: v for k, v in run.items() if k != "energy"},
                        **_bed_errors(run, ref))
@@ -437,7 +448,9 @@ def bed_accuracy_study(out_dir, size="default", tolerances=(1e-1, 1e-2, 3e-3, 1e
     bed_knees(rows)
     reference_row = dict(n=n, solver=reference[0], cone=f"{bed_cone(rolling)} (reference)",
                          tolerance=reference[1], max_iterations=None,
-                         **{k: v for k, v in ref.items() if k != "energy"},
+                         # (a reference cached before the column: the paper's eq. 16)
+                         **{"overlap_recovery": 1.0,
+                            **{k: v for k, v in ref.items() if k != "energy"}},
                          **{k: 0.0 for k in BED_READING}, knee=False, score=0.0)
     name = bed_study_name(rolling)
     with open(out_dir / f"{name}.csv", "w", newline="") as f:
@@ -468,19 +481,21 @@ def plot_bed_work_precision(rows, path, title):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(2, 2, figsize=(12, 9))
-    families = sorted({(r["solver"], r["cone"]) for r in rows})
+    families = sorted({_family(r) for r in rows})
+    shares = {family[2] for family in families}
     palette = plt.cm.tab10.colors
     floor = 1e-12
     for ax, (key, label) in zip(axes.ravel(), BED_OBSERVABLES):
         for i, family in enumerate(families):
-            sel = [r for r in rows if (r["solver"], r["cone"]) == family and r[key] is not None]
+            sel = [r for r in rows if _family(r) == family and r[key] is not None]
             sel.sort(key=lambda r: r["seconds_per_simulated_second"])
             if not sel:
                 continue
             x = [r["seconds_per_simulated_second"] for r in sel]
             y = [max(r[key], floor) for r in sel]
             color = palette[i % len(palette)]
-            ax.plot(x, y, "o-", color=color, label=f"{family[0]} ({family[1]})")
+            share = f", overlap recovery {family[2]:g}" if len(shares) > 1 else ""
+            ax.plot(x, y, "o-", color=color, label=f"{family[0]} ({family[1]}{share})")
             for r, xi, yi in zip(sel, x, y):
                 text = f"{r['tolerance']:g}" if r["max_iterations"] is None \
                     else f"{r['max_iterations']} it"
@@ -502,6 +517,12 @@ def plot_bed_work_precision(rows, path, title):
     plt.close(fig)
 
 
+def _bed_family(text: str, rolling: float) -> tuple:
+    """(solver, cone, overlap recovery) from --solvers' name[:cone[:share]]."""
+    name, cone, share = (text.split(":") + [bed_cone(rolling), "auto"][text.count(":"):])[:3]
+    return name, cone, share if share == "auto" else float(share)
+
+
 def _run_accuracy(args):
     if args.study == "bed":
         given = args.tolerances or "1e-1,1e-2,3e-3,1e-3,1e-4"
@@ -510,8 +531,7 @@ def _run_accuracy(args):
         if args.rolling < 0.0:
             raise ValueError(f"--rolling must be >= 0 (metres), got {args.rolling:g}")
         families = None if args.solvers is None else [
-            tuple(f.split(":")) if ":" in f else (f, bed_cone(args.rolling))
-            for f in args.solvers.split(",")]
+            _bed_family(f, args.rolling) for f in args.solvers.split(",")]
         bed_accuracy_study(args.out, args.size, tolerances, caps, families,
                            (args.reference, args.reference_tolerance), args.budget,
                            args.cache_dir, rolling=args.rolling)
@@ -553,9 +573,11 @@ def register_bench(sub) -> None:
                    help="bed: comma-separated iteration caps, each run at tolerance 1e-12 so "
                    "the cap binds")
     p.add_argument("--solvers", default=None,
-                   help="bed: comma-separated name[:cone] (default: every registered solver "
-                   "with the exact cone, and osqp:polyhedral; with --rolling every solver on "
-                   "the polyhedral rows, a name without a cone too)")
+                   help="bed: comma-separated name[:cone[:overlap recovery]] (default: every "
+                   "registered solver with the exact cone, and osqp:polyhedral; with --rolling "
+                   "every solver on the polyhedral rows, a name without a cone too; the "
+                   "overlap recovery: run.overlap_recovery's share, default auto), e.g. "
+                   "dual:exact:1,dual:exact:auto")
     p.add_argument("--reference", default="clarabel", help="bed: the reference solver")
     p.add_argument("--reference-tolerance", type=float, default=1e-10,
                    help="bed: the reference solver's tolerance")

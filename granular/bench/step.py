@@ -1,6 +1,7 @@
 """Benchmarks (printed, never asserted): per-phase step times on a settled pile."""
 from __future__ import annotations
 
+import argparse
 import json
 import resource
 import time
@@ -10,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..integrate import Simulation
+from ..integrate import Simulation, StepSettings
 from ..qp.solver import SolveResult, SolveStatus
 from ..scene import settled_pile
 from ..state import State
@@ -191,17 +192,21 @@ def _run_step(args):
                                     tolerance=args.tolerance), args.json)
         return
     bandwidth = None  # measured once, after the first result's peak RSS
+    shares = args.overlap_recovery
     for solver in args.solver.split(","):
-        for phase in (BED_PHASES if args.scene == "both" else (args.scene,)):
-            result = bed_step_benchmark(args.n, phase, solver, args.tolerance,
-                                        args.max_iterations, args.steps, args.capture_solver,
-                                        args.capture_tolerance, args.cache_dir, bandwidth,
-                                        log=None if args.json else print,
-                                        tile_from=args.tile_from, seed=args.seed)
-            bandwidth = result["bandwidth_gb_s"] * 1e9
-            print_result(result, args.json)
-            if not args.json:
-                print()
+        for share in shares:
+            for phase in (BED_PHASES if args.scene == "both" else (args.scene,)):
+                result = bed_step_benchmark(args.n, phase, solver, args.tolerance,
+                                            args.max_iterations, args.steps,
+                                            args.capture_solver, args.capture_tolerance,
+                                            args.cache_dir, bandwidth,
+                                            log=None if args.json else print,
+                                            tile_from=args.tile_from, seed=args.seed,
+                                            overlap_recovery=share)
+                bandwidth = result["bandwidth_gb_s"] * 1e9
+                print_result(result, args.json)
+                if not args.json:
+                    print()
 
 
 def run_log_summary(run_directory) -> dict:
@@ -253,6 +258,19 @@ def _run_effects(args):
         print_effects_table(result)
 
 
+def _shares(text: str) -> list:
+    """--overlap-recovery's list: 'auto' or shares in (0, 1]."""
+    shares = []
+    for item in text.split(","):
+        try:
+            share = item if item == "auto" else float(item)
+            StepSettings(step_size=1.0, overlap_recovery=share)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{item!r} is not a share in (0, 1] or auto")
+        shares.append(share)
+    return shares
+
+
 def register_bench(sub) -> None:
     for name, func, text in (("step", _run_step, "per-phase ms per step: a shaken 3D bed "
                               "(resting and mid-shake) or a settled pile"),
@@ -289,6 +307,10 @@ def register_bench(sub) -> None:
                            "instead of simulating its settling, e.g. --n 100000 --tile-from 1000")
             p.add_argument("--cache-dir", default="runs/bench_cache",
                            help="bed: where captured moments are kept (npz per n and seed)")
+            p.add_argument("--overlap-recovery", default=["auto"], type=_shares,
+                           help="bed: comma-separated shares of an overlap a step undoes "
+                           "(run.overlap_recovery; auto: the solver's, 0.5 for the dual "
+                           "solver), measured one after the other, e.g. 1,auto")
             p.add_argument("--seed", type=int, default=0,
                            help="bed: the packing's seed (its radii and lattice jitter): "
                            "iteration counts at rest differ from one realisation to another")
@@ -326,18 +348,20 @@ SHAKEN_BED_VERSION = 3              # in the cache file name: bump when the scen
 
 def shaken_bed_simulation(n: int = 1000, solver="dual", tolerance: float | None = None,
                           max_iterations: int | None = None, seed: int = 0,
-                          tiles: int = 1, shaken: bool = True) -> Simulation:
+                          tiles: int = 1, shaken: bool = True,
+                          overlap_recovery: float | str = "auto") -> Simulation:
     """A Simulation of `scene.presets.shaken_bed(n, tiles=tiles)` at t = 0 with the exact
     cone (eq. 18), h = 1/300 s, the default eps (a quarter of the median radius), restitution
     off; `solver` is a registered name or a solver object. shaken = False: the box is held
-    still (no drive)."""
+    still (no drive). overlap_recovery: StepSettings'."""
     from ..scene.presets import shaken_bed
     amplitude = dict() if shaken else dict(amplitude=0.0)
     model, state = shaken_bed(n, settle=SHAKEN_BED_SETTLE, seed=seed, tiles=tiles,
                               **amplitude).build()
     if isinstance(solver, str):
         solver = make_solver(solver, tolerance, max_iterations)
-    return Simulation(model, state, step_size=SHAKEN_BED_STEP, solver=solver, cone="exact")
+    return Simulation(model, state, step_size=SHAKEN_BED_STEP, solver=solver, cone="exact",
+                      overlap_recovery=overlap_recovery)
 
 
 @dataclass
@@ -359,13 +383,16 @@ class BedCapture:
         return self.n * self.tiles**2
 
     def simulation(self, solver="dual", tolerance: float | None = None,
-                   max_iterations: int | None = None) -> Simulation:
-        """A Simulation continuing from this moment (warm start included) with `solver`.
+                   max_iterations: int | None = None,
+                   overlap_recovery: float | str = "auto") -> Simulation:
+        """A Simulation continuing from this moment (warm start included) with `solver` (and
+        overlap_recovery, StepSettings').
         From the resting moment the box stays still: the capture is taken where the drive
         would start (t = SHAKEN_BED_SETTLE), and its first step would be the floor's jump to
         the drive speed, an impact, not a resting bed."""
         sim = shaken_bed_simulation(self.n, solver, tolerance, max_iterations, self.seed,
-                                    self.tiles, shaken=self.phase != "resting")
+                                    self.tiles, shaken=self.phase != "resting",
+                                    overlap_recovery=overlap_recovery)
         sim.state = self.state.copy()
         sim.restore_warm_start(self.warm_keys, self.warm_row_start, self.warm_impulse,
                                self.step_count, self.warm_normal)
@@ -373,8 +400,9 @@ class BedCapture:
 
     def problem(self):
         """(qp, warm_x, warm_impulse) of the step that starts at this moment: the ContactQP
-        the stepper hands its solver, for timing a solver on it alone. The QP's arrays are
-        the assembler's buffers, valid until another step is taken on the same assembler."""
+        the stepper hands its solver, for timing a solver on it alone, its bounds those of
+        eq. (16) as it is (overlap recovery 1, the capture's). The QP's arrays are the
+        assembler's buffers, valid until another step is taken on the same assembler."""
         recorder = _RecordingSolver()
         sim = self.simulation(recorder)
         sim.step()
@@ -474,7 +502,10 @@ def capture_shaken_bed(n: int = 1000, solver: str = "dual", tolerance: float = 1
         path = Path(cache_dir) / f"shaken_bed_v{SHAKEN_BED_VERSION}_n{n}_seed{seed}.npz"
         if path.exists():
             return _read_capture(path)
-    sim = shaken_bed_simulation(n, solver, tolerance, seed=seed)
+    # the paper's eq. (16) as it is, whatever the capture solver's auto share: the moments
+    # captured before the overlap recovery's default (runs/bench_cache) stay the ones a
+    # fresh capture makes
+    sim = shaken_bed_simulation(n, solver, tolerance, seed=seed, overlap_recovery=1.0)
     start = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # an unsolved settling step is fine
@@ -547,16 +578,18 @@ def bed_step_benchmark(n: int = 1000, phase: str = "shaken", solver: str = "dual
                        steps: int = 5, capture_solver: str = "dual",
                        capture_tolerance: float = 1e-3, cache_dir="runs/bench_cache",
                        bandwidth: float | None = None, log=None,
-                       tile_from: int | None = None, seed: int = 0) -> dict:
+                       tile_from: int | None = None, seed: int = 0,
+                       overlap_recovery: float | str = "auto") -> dict:
     """Median per-phase milliseconds of `steps` steps of the shaken bed (scene.presets.
     shaken_bed) taken from its captured `phase` ('resting': after settling, 'shaken':
-    mid-shake) with `solver`, numba compilation excluded; ns per contact per iteration next
-    to the floor that `CONTACT_UPDATE_BYTES` at the measured memory bandwidth sets."""
+    mid-shake) with `solver` and `overlap_recovery` (StepSettings'), numba compilation
+    excluded; ns per contact per iteration next to the floor that `CONTACT_UPDATE_BYTES` at
+    the measured memory bandwidth sets."""
     if phase not in BED_PHASES:
         raise ValueError(f"--phase must be one of {', '.join(BED_PHASES)} (got {phase!r})")
     captures = capture_shaken_bed(n, capture_solver, capture_tolerance, seed, cache_dir=cache_dir,
                                   log=log, tile_from=tile_from)
-    sim = captures[phase].simulation(solver, tolerance, max_iterations)
+    sim = captures[phase].simulation(solver, tolerance, max_iterations, overlap_recovery)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # unsolved steps are counted below
         # compile every kernel on a small bed first
@@ -578,7 +611,7 @@ def bed_step_benchmark(n: int = 1000, phase: str = "shaken", solver: str = "dual
     result = dict(
         n=n, seed=seed, tiles=captures[phase].tiles, phase=phase, solver=solver,
         tolerance=tolerance, max_iterations=max_iterations,
-        steps=steps, t=round(captures[phase].state.time, 6), contacts=int(contacts),
+        overlap_recovery=sim.settings.overlap_recovery, steps=steps, t=round(captures[phase].state.time, 6), contacts=int(contacts),
         rows=int(np.median([s.rows for s in hist])),
         **{f"ms_{p}": median_ms(f"seconds_{p}") for p in phases},
         ms_step=1e3 * float(np.median(step_seconds)),

@@ -2,12 +2,12 @@
 
 Conventions as in qp/_kernels.py: contact c between body a and body b (or wall w = wall[c],
 body_b = -1), normal n from b to a, gap Phi; the lower bound of a row u of eq. (16) is
--Phi/h + u . v_wall, capped on the recovery side by max_recovery.
+gap_bound(Phi, h, recovery) + u . v_wall (qp/_kernels.py: the overlap's share and cap).
 """
 import numpy as np
 from numba import njit
 
-from ..qp._kernels import raise_normal_bound
+from ..qp._kernels import gap_bound, raise_normal_bound
 
 
 @njit(cache=True)
@@ -22,7 +22,7 @@ def pair_values(body_a, body_b, wall, material, wall_material, table, out):
 
 @njit(cache=True)
 def impact_bounds(body_a, body_b, wall, gap, normal, mu, e, radius, v_free, wall_velocity,
-                  h, threshold, max_recovery, friction_window, row_start, exact, lower,
+                  h, threshold, recovery, friction_window, row_start, exact, lower,
                   approach_out, impacting, raised):
     """The compression stage of a Poisson impact: the contacts that impact this step, and
     their bounds raised so the stage stops their approach (v_n >= 0) wherever they are
@@ -37,7 +37,7 @@ def impact_bounds(body_a, body_b, wall, gap, normal, mu, e, radius, v_free, wall
     first slows the contact by friction is the step its impact is recognised; under the
     Coulomb fixed point friction acts only with the normal row (w = 0).
     The normal part of an impacting contact's bound becomes 0: every row of the contact is
-    raised by raised[c] = -min(-Phi/h, max_recovery) (polyhedral rows u_k = n + mu d_k all
+    raised by raised[c] = -gap_bound(Phi, h, recovery) (polyhedral rows u_k = n + mu d_k all
     carry the normal once), exact cone (eq. 18): its normal row only. The impulse of the
     stage is then that of an impact at contact, the same at every arrival phase. Where any
     contact impacts, the penetrating ones (-Phi/h > 0) get the normal bound 0 as well
@@ -68,7 +68,7 @@ def impact_bounds(body_a, body_b, wall, gap, normal, mu, e, radius, v_free, wall
             continue
         count += 1
         impacting[c] = 1
-        delta = -min(-gap[c] / h, max_recovery)
+        delta = -gap_bound(gap[c], h, recovery)
         raised[c] = delta
         raise_normal_bound(lower, row_start, c, exact, delta)
     if count == 0:
@@ -76,10 +76,10 @@ def impact_bounds(body_a, body_b, wall, gap, normal, mu, e, radius, v_free, wall
     # no recovery in the compression: its impulse is the impact's alone (the correction
     # stage restores -Phi/h), and v = 0 satisfies every row of the stage
     for c in range(body_a.shape[0]):
-        recovery = min(-gap[c] / h, max_recovery)
-        if impacting[c] == 0 and recovery > 0.0:
-            raised[c] = -recovery
-            raise_normal_bound(lower, row_start, c, exact, -recovery)
+        undo = gap_bound(gap[c], h, recovery)
+        if impacting[c] == 0 and undo > 0.0:
+            raised[c] = -undo
+            raise_normal_bound(lower, row_start, c, exact, -undo)
     return count
 
 

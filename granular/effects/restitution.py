@@ -57,8 +57,7 @@ class Restitution(Effect):
     def __init__(self, model, settings):
         super().__init__(model, settings)
         self.exact = settings.cone == "exact"
-        self.max_recovery = np.inf if settings.max_recovery_speed is None \
-            else float(settings.max_recovery_speed)
+        self.recovery = settings.recovery
         # the relaxed cone's friction rows act from Phi <= h (a + mu |s|); Coulomb's with the
         # normal row (Phi <= h a)
         self.coulomb = settings.friction_model == "coulomb"
@@ -93,7 +92,7 @@ class Restitution(Effect):
             contacts.body_a, contacts.body_b, contacts.wall, contacts.gap, contacts.normal,
             contacts.mu, e, self.model.radius, v, ctx.wall_velocity, ctx.step_size,
             self.model.bounce_speed,
-            self.max_recovery, 0.0 if self.coulomb else 1.0, qp.row_start, self.exact,
+            self.recovery, 0.0 if self.coulomb else 1.0, qp.row_start, self.exact,
             qp.lower, self.approach[:c], self.impacting[:c], self.raised[:c])
 
     def after_solve(self, ctx, qp, result, solve):

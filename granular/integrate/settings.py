@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 ON_UNSOLVED = ("warn", "raise")
 FRICTION_MODELS = ("ccp", "coulomb")
 
@@ -21,6 +23,12 @@ class StepSettings:
 
     max_recovery_speed: caps the -Phi/h term of penetrating contacts (eq. 16 bounds), so an
     overlap separates at most at this speed [m/s]; None is the paper's scheme.
+
+    overlap_recovery: the share of an overlap the step's bound asks to undo, -share Phi/h for
+    Phi < 0 (1: the paper's eq. 16, the whole overlap in one step); 'auto' is resolved by the
+    Simulation for its scene and solver (qp/auto.py's auto_overlap_recovery: 0.5 for the
+    dual solver in 3D without rolling resistance, whose stopped solves leave overlaps a share
+    of 1 asks back whole in the next step, 1 otherwise).
 
     adaptive_epsilon: a contact is active when Phi - h (closing speed) <= epsilon, with the
     relative normal velocity of the pair (or of body and wall, plus h |g|), so a body faster
@@ -57,6 +65,7 @@ class StepSettings:
     cone_facets: int = 8
     rolling_facets: int = 4
     max_recovery_speed: float | None = None
+    overlap_recovery: float | str = "auto"
     adaptive_epsilon: bool = True
     recheck_contacts: bool = True
     domain: tuple | None = None
@@ -77,3 +86,16 @@ class StepSettings:
         if self.max_recovery_speed is not None and not self.max_recovery_speed > 0:
             raise ValueError(f"max_recovery_speed must be > 0 or None, got "
                              f"{self.max_recovery_speed}")
+        share = self.overlap_recovery
+        number = isinstance(share, (int, float)) and not isinstance(share, bool)
+        if share != "auto" and not (number and 0 < share <= 1):
+            raise ValueError(f"overlap_recovery must be in (0, 1] or 'auto', got {share!r}")
+
+    @property
+    def recovery(self) -> tuple[float, float]:
+        """(overlap share, recovery cap) as the bound kernels take them (qp/_kernels.py's
+        gap_bound); overlap_recovery must be resolved (not 'auto')."""
+        if self.overlap_recovery == "auto":
+            raise ValueError("overlap_recovery 'auto' is resolved by the Simulation")
+        cap = np.inf if self.max_recovery_speed is None else float(self.max_recovery_speed)
+        return float(self.overlap_recovery), cap

@@ -14,7 +14,7 @@ from ..model import SPEED_LIMIT
 from ..neighbor import CellList
 from ..effects.rolling import RollingResistance
 from ..qp import QPAssembler, OSQPSolver, solver_by_name
-from ..qp.auto import auto_cone
+from ..qp.auto import auto_cone, auto_overlap_recovery
 from ..qp import _kernels as qp_kernels
 from ..qp.assembly import sliding_facets
 from ..qp.solver import Solver, SolveStatus
@@ -56,12 +56,12 @@ def deepest_overlap(contacts, radius, ids=None) -> tuple[float, str]:
                              f"radius")
 
 
-def recovery_dropped(qp, contacts, step_size, max_recovery_speed):
-    """qp without its overlaps' recovery (qp/_kernels.drop_recovery), the same pattern."""
+def recovery_dropped(qp, contacts, step_size, recovery):
+    """qp without its overlaps' recovery (qp/_kernels.drop_recovery; recovery: the
+    settings' (share, cap) the bounds were made with), the same pattern."""
     lower = qp.lower.copy()
-    qp_kernels.drop_recovery(contacts.gap, step_size,
-                             np.inf if max_recovery_speed is None else max_recovery_speed,
-                             qp.row_start, getattr(qp, "cone", "polyhedral") == "exact", lower)
+    qp_kernels.drop_recovery(contacts.gap, step_size, recovery, qp.row_start,
+                             getattr(qp, "cone", "polyhedral") == "exact", lower)
     return replace(qp, lower=lower, same_pattern=True)
 
 
@@ -163,15 +163,18 @@ class Simulation:
         if isinstance(solver, str):
             solver = solver_by_name(solver, dim=model.dim, cone=settings.cone,
                                     step_size=settings.step_size, rolling=rolling)
+        self.solver = solver or self.default_solver(model, settings)
+        if not isinstance(self.solver, Solver):
+            raise TypeError(f"solver {self.solver!r} lacks the Solver protocol's name, cones, "
+                            f"solve and reset (granular/qp/solver.py)")
+        if settings.overlap_recovery == "auto":
+            settings = replace(settings, overlap_recovery=auto_overlap_recovery(
+                model.dim, self.solver.name, rolling))
         self.model = model
         self.state = state
         self.settings = settings
         self.effects = effects_for(model, settings)
         self.cone_facets = sliding_facets(model, settings.cone_facets)
-        self.solver = solver or self.default_solver(model, settings)
-        if not isinstance(self.solver, Solver):
-            raise TypeError(f"solver {self.solver!r} lacks the Solver protocol's name, cones, "
-                            f"solve and reset (granular/qp/solver.py)")
         if settings.cone not in self.solver.cones:
             raise ValueError(f"solver {self.solver.name!r} cannot solve cone={settings.cone!r}; "
                              f"it supports {self.solver.cones}")
@@ -251,7 +254,8 @@ class Simulation:
                              f"their own rows; at most one can")
         return QPAssembler(self.model, self.cone_facets, self.settings.cone,
                            self.settings.max_recovery_speed,
-                           rows=families[0] if families else None)
+                           rows=families[0] if families else None,
+                           overlap_recovery=self.settings.overlap_recovery)
 
     @staticmethod
     def _default_epsilon(model) -> float:
@@ -523,7 +527,7 @@ class Simulation:
         if depth > SHALLOW_OVERLAP:
             return result
         relaxed = self._solve_once(recovery_dropped(qp, contacts, self.step_size,
-                                                    self.settings.max_recovery_speed),
+                                                    self.settings.recovery),
                                    warm_x, warm_impulse)
         warning, relaxed.detail = dropped_note(where, result, relaxed)
         warnings.warn(f"step {self.step_count} (t={self.state.time:.6g} s): {warning}",

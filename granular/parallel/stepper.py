@@ -35,6 +35,7 @@ import numpy as np
 from ..contact import ContactFinder, match_previous
 from ..contact.contacts import ContactSet
 from ..effects import StepContext, effects_for
+from ..effects.rolling import RollingResistance
 from ..integrate import _kernels as integrate_kernels
 from ..integrate.stepper import (SHALLOW_OVERLAP, Simulation, SimulationError, StepStats,
                                  deepest_overlap, dropped_note, recovery_dropped, speeds,
@@ -43,6 +44,7 @@ from ..model import Model
 from ..neighbor import CellList
 from ..qp import QPAssembler
 from ..qp.assembly import ContactQP, sliding_facets
+from ..qp.auto import auto_overlap_recovery
 from ..qp.solver import SolveResult, SolveStatus
 from ..io.checkpoint import sorted_blocks
 from ..state import State
@@ -92,6 +94,9 @@ class DistributedSimulation:
         # velocities too, a second exchange (docs/parallel.md); the run is the one-rank
         # run with recheck_contacts off
         settings = replace(settings, recheck_contacts=False)
+        if settings.overlap_recovery == "auto":      # its solver: the distributed dual's
+            settings = replace(settings, overlap_recovery=auto_overlap_recovery(
+                model.dim, "dual", RollingResistance.wanted(model)))
         self._refuse_unsupported(model, settings)
         self.comm = comm
         self.rank, self.size = comm.Get_rank(), comm.Get_size()
@@ -271,7 +276,8 @@ class DistributedSimulation:
         v = state.generalized_velocity()
         mass_diagonal = model.mass_diagonal()
         assembler = QPAssembler(model, self.cone_facets, self.settings.cone,
-                                self.settings.max_recovery_speed)
+                                self.settings.max_recovery_speed,
+                                overlap_recovery=self.settings.overlap_recovery)
         qp = assembler.assemble(contacts, h, mass_diagonal * v + h * force, wall_velocity,
                                 False)
         warm = assembler.warm_start(previous_index, self._previous_row_start,
@@ -296,8 +302,7 @@ class DistributedSimulation:
             depth, where = max(self.comm.allgather(deepest_overlap(contacts, model.radius,
                                                                    gid)))
             if depth <= SHALLOW_OVERLAP:
-                relaxed = solve(recovery_dropped(qp, contacts, h,
-                                                 self.settings.max_recovery_speed))
+                relaxed = solve(recovery_dropped(qp, contacts, h, self.settings.recovery))
                 warning, relaxed.detail = dropped_note(where, result, relaxed)
                 if self.rank == 0:
                     warnings.warn(f"step {self.step_count} (t={self.time:.6g} s): {warning}",

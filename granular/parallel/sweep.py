@@ -92,8 +92,9 @@ def _overrides(fixed, point) -> list[str]:
 
 
 # keys a run resolves from its scene and records in config.yaml, with the value that asks
-# for that (driver.run: epsilon from the radii; driver.resolved_cone)
-RESOLVED_BY_THE_RUN = {"run.epsilon": None, "run.cone": "auto"}
+# for that (driver.run: epsilon from the radii; driver.resolved_cone,
+# driver.resolved_overlap_recovery)
+RESOLVED_BY_THE_RUN = {"run.epsilon": None, "run.cone": "auto", "run.overlap_recovery": None}
 
 
 def _differences(requested, stored, prefix="") -> list[tuple[str, object, object]]:

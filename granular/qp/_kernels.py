@@ -28,11 +28,14 @@ The variables are mass-scaled, x = M^(1/2) v, so the objective of eq. (16) becom
 1/2 |x|^2 + (M^(-1/2) k)^T x: P is the identity and every column of A is divided by
 sqrt(M_ii). The lower bounds are -Phi/h + u . v_wall (a moving wall's velocity is data).
 
-Recovery speed: for a penetrating contact (Phi < 0) the term -Phi/h of eq. (16) asks the pair
-to separate by the whole overlap within one step, i.e. at speed |Phi|/h. `max_recovery` caps
-that term, min(-Phi/h, max_recovery), so a deep overlap (a bad generator) is undone at most at
-that speed over several steps instead of in one explosive step. np.inf keeps eq. (16) as is;
-contacts with Phi >= 0 are never affected (their term is <= 0).
+Recovery: for a penetrating contact (Phi < 0) the term -Phi/h of eq. (16) asks the pair to
+separate by the whole overlap within one step, i.e. at speed |Phi|/h. `recovery` = (share,
+cap) makes it min(-share Phi/h, cap) (gap_bound): share < 1 undoes an overlap over several
+steps (a constraint stabilization of Baumgarte's kind), so the overlap a first-order solve's
+velocity error leaves is not asked back whole in the next step, which would make that step's
+problem differ from the last by the error (docs/solvers.md, "Overlap recovery"); the cap makes
+a deep overlap (a bad generator) separate at most at that speed instead of in one explosive
+step. (1, np.inf) keeps eq. (16) as is; contacts with Phi >= 0 are never affected.
 """
 import numpy as np
 from numba import njit
@@ -237,6 +240,15 @@ def _write_body(base, linear_offset, angular_offset, r, sign, u, rotational, ang
                 row_index[p] = r
 
 
+@njit(cache=True, inline="always")
+def gap_bound(gap, h, recovery):
+    """A contact's -Phi/h of eq. (16), its overlap's part (Phi < 0) times recovery[0] and capped
+    at recovery[1] (the module docstring's recovery)."""
+    if gap >= 0.0:
+        return -gap / h
+    return min(-recovery[0] * gap / h, recovery[1])
+
+
 @njit(inline="always")
 def _write_rows(row, spins, arguments):
     """Values (and, unless the pattern is reused, row indices) of A in CSC, and the bounds,
@@ -247,13 +259,13 @@ kernel that is not inlined makes the caller uncachable.
     Entry of row k of contact c in column j of body a sits at col_ptr[j] + offset_a[c] + k:
     straight into place, no intermediate CSR; write_matrix False writes the bounds alone (a
     QP whose solver reads the sphere form leaves A unwritten: assembly.AssembledQP). Bound
-    of a row: min(-Phi/h, max_recovery) when the row carries the gap (eq. 16; eq. 18: the
+    of a row: gap_bound(Phi, h, recovery) when the row carries the gap (eq. 16; eq. 18: the
     normal row), plus u . v_wall (and, for a family with spins, spin . w_wall) for a wall
     contact. `arguments` are write_rows'.
     """
     (body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets, rolling_facets,
      wall_velocity, wall_spin, inv_sqrt_mass, row_start, angular, offset_a, offset_b, col_ptr,
-     write_matrix, write_pattern, row_index, values, lower, max_recovery) = arguments
+     write_matrix, write_pattern, row_index, values, lower, recovery) = arguments
     dim = normal.shape[1]
     rot = 1 if dim == 2 else 3
     ndof = dim + rot
@@ -281,8 +293,8 @@ kernel that is not inlined makes the caller uncachable.
                     _write_body(b * ndof, offset_b[c, 0] + k, offset_b[c, 1] + k, r, -1.0, u,
                                 ang_b, angular[c], dim, ndof, col_ptr, inv_sqrt_mass,
                                 write_pattern, row_index, values)
-            # eq. (16), recovery capped; eq. (18): the normal row only
-            bound = min(-gap[c] / h, max_recovery) if carries_gap else 0.0
+            # eq. (16); eq. (18): the normal row only
+            bound = gap_bound(gap[c], h, recovery) if carries_gap else 0.0
             if b < 0:
                 w = wall[c]
                 for d in range(dim):
@@ -304,14 +316,14 @@ def raise_normal_bound(lower, row_start, c, exact, delta):
 
 
 @njit(cache=True)
-def drop_recovery(gap, h, max_recovery, row_start, exact, lower):
+def drop_recovery(gap, h, recovery, row_start, exact, lower):
     """lower without the overlaps' recovery: the bound a contact's rows got from an overlap,
-    min(-Phi/h, max_recovery) > 0, taken off (raise_normal_bound), so that a body moving with
+    gap_bound > 0, taken off (raise_normal_bound), so that a body moving with
     its walls satisfies every row (integrate/stepper.SHALLOW_OVERLAP)."""
     for c in range(gap.shape[0]):
-        recovery = min(-gap[c] / h, max_recovery)
-        if recovery > 0.0:
-            raise_normal_bound(lower, row_start, c, exact, -recovery)
+        undo = gap_bound(gap[c], h, recovery)
+        if undo > 0.0:
+            raise_normal_bound(lower, row_start, c, exact, -undo)
 
 
 # Each family's writer: the one writer compiled with its row kernel (a kernel per family, so a
@@ -337,18 +349,18 @@ _WRITERS = {POLYHEDRAL: _write_polyhedral, EXACT: _write_exact, ROLLING: _write_
 def write_rows(family, body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
                rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start, angular,
                offset_a, offset_b, col_ptr, write_matrix, write_pattern, row_index, values,
-               lower, max_recovery):
+               lower, recovery):
     """A and the bounds for the rows of `family` (see `_write_rows`; mu_r and wall_spin are
     read by the rolling family only)."""
     _WRITERS[family]((body_a, body_b, wall, gap, normal, mu, mu_r, radius, h, facets,
                       rolling_facets, wall_velocity, wall_spin, inv_sqrt_mass, row_start,
                       angular, offset_a, offset_b, col_ptr, write_matrix, write_pattern,
-                      row_index, values, lower, max_recovery))
+                      row_index, values, lower, recovery))
 
 
 @njit(cache=True)
 def sphere_form(body_a, body_b, wall, gap, normal, radius, inv_sqrt_mass, h, wall_velocity,
-                max_recovery, row_start, pair, form, lower):
+                recovery, row_start, pair, form, lower):
     """The exact cone's 3D blocks (eq. 18, `exact_row`) in the sphere form the dual solver's
     block passes read (qp/_dual_block_kernels.py, sphere_layout's layout), straight from the
     contacts: 15 numbers a contact instead of a gather of its 36 entries out of the CSC.
@@ -380,7 +392,7 @@ def sphere_form(body_a, body_b, wall, gap, normal, radius, inv_sqrt_mass, h, wal
             form[at + 9 + i] = n[i]
         form[at + 13] = -radius[a] * inv_sqrt_mass[6 * a + 3] / s_a
         pair[c, 0] = 6 * a
-        bound_n = min(-gap[c] / h, max_recovery)
+        bound_n = gap_bound(gap[c], h, recovery)
         bound_t1 = 0.0
         bound_t2 = 0.0
         if b >= 0:

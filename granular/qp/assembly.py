@@ -137,18 +137,21 @@ class QPAssembler:
     """Owns the CSC buffers; `assemble` fills them for this step's contacts."""
 
     def __init__(self, model, cone_facets: int, cone: str = "polyhedral",
-                 max_recovery_speed: float | None = None, rows=None):
+                 max_recovery_speed: float | None = None, rows=None,
+                 overlap_recovery: float = 1.0):
         """cone_facets: rows of a frictional contact (qp.assembly.sliding_facets);
         cone = "exact": the circular cone of eq. (18) instead, rows [n; t1; t2] (2D [n; t]);
         max_recovery_speed: cap on the -Phi/h term of penetrating contacts (None: eq. 16 as
         is; see qp/_kernels.py); rows: a row family of an effect (effects/rolling.py), which
-        replaces the cone's."""
+        replaces the cone's; overlap_recovery: the share of an overlap its bound asks to undo
+        in the step (1: eq. 16 as is; qp/_kernels.py's gap_bound)."""
         if cone not in CONES:
             raise ValueError(f"cone must be one of {CONES}, got {cone!r}")
         self.dim = model.dim
         self.cone = cone
-        self.max_recovery_speed = np.inf if max_recovery_speed is None \
-            else float(max_recovery_speed)
+        # (share, cap) of the overlaps' recovery term, as the bound kernels take it
+        self.recovery = (float(overlap_recovery),
+                         np.inf if max_recovery_speed is None else float(max_recovery_speed))
         if rows is None:
             rows = PolyhedralRows(cone_facets) if cone == "polyhedral" else ExactRows(model.dim)
         self.rows = rows
@@ -235,7 +238,7 @@ class QPAssembler:
         def write(matrix, lower):
             write_pattern = matrix and self._pattern_in_buffer != self.pattern_writes
             _kernels.write_rows(*arguments, matrix, write_pattern, self.row_index,
-                                self.values, lower, self.max_recovery_speed)
+                                self.values, lower, self.recovery)
             if matrix:
                 self._pattern_in_buffer = self.pattern_writes
                 self.matrix_writes += 1
@@ -267,7 +270,7 @@ class QPAssembler:
         if not _kernels.sphere_form(contacts.body_a, contacts.body_b, contacts.wall,
                                     contacts.gap, contacts.normal, self.radius,
                                     self.inv_sqrt_mass, h, wall_velocity,
-                                    self.max_recovery_speed,
+                                    self.recovery,
                                     self.row_start[: contacts.count + 1], pair, form,
                                     self.lower):
             return None

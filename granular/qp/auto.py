@@ -82,6 +82,29 @@ def auto_cone(dim: int, solver_name: str | None, rolling: bool = False) -> str:
     return "exact" if exact else "polyhedral"
 
 
+# the share of an overlap a step's bound asks to undo (eq. 16's -Phi/h times it) where a
+# first-order solve at a loose tolerance sets the overlaps: the 3D dual solver's
+DUAL_3D_OVERLAP_RECOVERY = 0.5
+
+
+def auto_overlap_recovery(dim: int, solver_name: str, rolling: bool = False) -> float:
+    """The overlap recovery `overlap_recovery: auto` stands for: DUAL_3D_OVERLAP_RECOVERY for
+    the dual solver in 3D without rolling resistance (at the shaken bed's knee, auto_choice),
+    the paper's 1 otherwise. A stopped solve leaves each resting contact
+    a velocity error e, so an overlap of h e; a share of 1 asks all of it back in the next step,
+    whose problem then differs from the last by e and whose warm start is off by several e
+    (docs/solvers.md, "What a resting step's warm start carries"). At 0.5 the 1000-sphere bed
+    resting from its four packings takes medians of 10, 10, 10, 10 iterations a step against
+    10, 10, 11, 13 (1500 steps each), its overlaps 2.7 instead of 1.4 um (r = 2 mm); shaken, at
+    the study's knee (3e-3), 59.5 against 62.5 iterations a step, the largest penetration
+    4.2 against 2.9 um, the packing fraction's, intruder height's and energy's errors no
+    larger (docs/solvers.md, "Overlap recovery"). Tight solvers leave no such overlaps, and 2D
+    and rolling resistance (the dual solver at 1e-5) were not measured: they keep eq. (16) as
+    it is."""
+    loose = dim == 3 and solver_name == "dual" and not rolling
+    return DUAL_3D_OVERLAP_RECOVERY if loose else 1.0
+
+
 def auto_choice(dim: int, step_size: float | None = None,
                 rolling: bool = False) -> tuple[str, float | None]:
     """The solver name `auto` stands for, and the tolerance it uses when the config gives
