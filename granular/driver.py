@@ -127,11 +127,19 @@ def default_run_directory(config: dict) -> Path:
 LOCK_NAME = ".lock"
 
 
+# run keys added after runs were written without them, with the value those runs had: a
+# config.yaml without the key resumes with it, and the run id leaves the key out at that
+# value, so a run of the code before the key keeps its identity
+RUN_KEYS_ADDED = {"overlap_recovery": 1.0}
+
+
 def run_id(config: dict) -> str:
     """The run's identity: a hash of its resolved config (config.yaml), carried by
     trajectory.h5 and checkpoint.npz so that a resume never mixes two runs' files. run.duration
-    is left out: a run extended by `granular resume --set run.duration=` is the same run."""
-    identified = dict(config, run={k: v for k, v in config["run"].items() if k != "duration"})
+    is left out: a run extended by `granular resume --set run.duration=` is the same run; so
+    is a RUN_KEYS_ADDED key at the value runs had before it."""
+    identified = dict(config, run={k: v for k, v in config["run"].items() if k != "duration"
+                                   and not (k in RUN_KEYS_ADDED and v == RUN_KEYS_ADDED[k])})
     text = json.dumps(identified, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -357,6 +365,10 @@ def resume(run_directory: Path, quiet: bool = False, overrides=(), comm=None) ->
     root = comm is None or comm.Get_rank() == 0
     with _held(_on_root(comm, lambda: _lock(out))):
         config = load_config(config_path, overrides, name=None)
+        written = (yaml.safe_load(config_path.read_text()) or {}).get("run", {})
+        for key, before in RUN_KEYS_ADDED.items():     # a run of the code before the key
+            if key not in written:
+                config["run"][key] = before
         identity = run_id(config)
         checkpoint = together(comm, lambda: read_checkpoint(out, identity))
         steps_done = int(checkpoint["step_count"])

@@ -177,6 +177,21 @@ def test_a_run_written_before_a_step_column_existed_resumes(tmp_path):
     assert read_trajectory(out).time[-1] == pytest.approx(0.2)
 
 
+def test_a_run_written_before_overlap_recovery_existed_resumes_with_the_paper_s_share(tmp_path):
+    """A run directory whose config.yaml has no run.overlap_recovery (the code before it,
+    whose bounds were eq. 16's whole overlap) keeps its run id and resumes at share 1,
+    though a 3D run on auto would take 0.5 now."""
+    out = driver.run(_ball_config(3, overlap_recovery=1.0), tmp_path / "run", quiet=True)
+    text = (out / "config.yaml").read_text()
+    assert "  overlap_recovery: 1.0\n" in text
+    (out / "config.yaml").write_text(text.replace("  overlap_recovery: 1.0\n", ""))
+    driver.resume(out, quiet=True, overrides=["run.duration=0.012"])
+    resumed = yaml.safe_load((out / "config.yaml").read_text())["run"]
+    assert resumed["overlap_recovery"] == 1.0 and resumed["duration"] == 0.012
+    with h5py.File(out / "trajectory.h5") as f:
+        assert f["steps/step"].shape == (12,)
+
+
 def test_refuses_to_overwrite_a_run(tmp_path):
     out = driver.run(small_config(duration=0.02), tmp_path / "run", quiet=True)
     with pytest.raises(ValueError, match="already holds a run"):
