@@ -385,11 +385,11 @@ def _family(row) -> tuple:
 
 
 def bed_knees(rows):
-    """Per (solver, cone, overlap recovery): the cheapest run whose every observable error is within what a
-    user reads (BED_READING), or, for an observable the family's tightest run (smallest
-    tolerance, then largest cap) does not read that well, within 1.5x of that run's error:
-    what a tighter solve no longer changes is the runs' chaotic divergence, not the solver's
-    error. Per observable, not one score for all: one slack for every observable let the
+    """Per (solver, cone, overlap recovery): the cheapest run whose every observable error is
+    within what a user reads (BED_READING), or, for an observable the family's tightest run
+    (smallest tolerance, then largest cap) does not read that well, within 1.5x of that run's
+    error: what a tighter solve no longer changes is the runs' chaotic divergence, not the
+    solver's error. Per observable, not one score for all: one slack for every observable let the
     energy history excuse a packing fraction off in the third decimal. Bounded by the
     tightest run, not by the family's best: on the 1000-sphere bed the energy error went
     0.75 / 1.07 / 1.37 / 1.52 % at 1e-3 / 3e-3 / 1e-4 / 1e-5, so the best was one lucky run,

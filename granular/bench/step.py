@@ -611,7 +611,8 @@ def bed_step_benchmark(n: int = 1000, phase: str = "shaken", solver: str = "dual
     result = dict(
         n=n, seed=seed, tiles=captures[phase].tiles, phase=phase, solver=solver,
         tolerance=tolerance, max_iterations=max_iterations,
-        overlap_recovery=sim.settings.overlap_recovery, steps=steps, t=round(captures[phase].state.time, 6), contacts=int(contacts),
+        overlap_recovery=sim.settings.overlap_recovery, steps=steps,
+        t=round(captures[phase].state.time, 6), contacts=int(contacts),
         rows=int(np.median([s.rows for s in hist])),
         **{f"ms_{p}": median_ms(f"seconds_{p}") for p in phases},
         ms_step=1e3 * float(np.median(step_seconds)),

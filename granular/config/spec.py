@@ -234,10 +234,11 @@ RUN = Section("run", "Time stepping.", [
           "m/s", minimum=0, exclusive_minimum=True),
     Field("overlap_recovery", "float|null", "the share of an overlap a step asks to undo, "
           "-share Phi/h in eq. 16's bound (1: the paper's, the whole overlap in one step); "
-          "null: 0.5 for the dual solver in 3D without rolling resistance (a loose solve leaves overlaps a share of 1 "
-          "asks back whole in the next step, which then costs more iterations: "
-          "docs/solvers.md, \"Overlap recovery\"), else 1; config.yaml of the run records the "
-          "one taken", None, minimum=0, exclusive_minimum=True, maximum=1),
+          "null: 0.5 for the dual solver in 3D without rolling resistance (a loose solve "
+          "leaves overlaps a share of 1 asks back whole in the next step, which then costs "
+          "more iterations: docs/solvers.md, \"Overlap recovery\"), else 1; config.yaml of "
+          "the run records the one taken", None, minimum=0, exclusive_minimum=True,
+          maximum=1),
     Field("decomposition", "vector|", "boxes along each axis of a run over MPI ranks "
           "(`mpiexec -n P granular run`; docs/parallel.md), their product P; null: the grid "
           "whose cut planes have the least area over the bed", None),
