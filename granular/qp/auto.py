@@ -90,9 +90,9 @@ DUAL_3D_OVERLAP_RECOVERY = 0.5
 def auto_overlap_recovery(dim: int, solver_name: str, rolling: bool = False) -> float:
     """The overlap recovery `overlap_recovery: auto` stands for: DUAL_3D_OVERLAP_RECOVERY for
     the dual solver in 3D without rolling resistance (at the shaken bed's knee, auto_choice),
-    the paper's 1 otherwise. A stopped solve leaves each resting contact
-    a velocity error e, so an overlap of h e; a share of 1 asks all of it back in the next step,
-    whose problem then differs from the last by e and whose warm start is off by several e
+    the paper's 1 otherwise. A stopped solve leaves each resting contact a velocity error e,
+    so an overlap of h e; a share of 1 asks all of it back in the next step, whose problem
+    then differs from the last by e and whose warm start is off by several e
     (docs/solvers.md, "What a resting step's warm start carries"). At 0.5 the 1000-sphere bed
     resting from its four packings takes medians of 10, 10, 10, 10 iterations a step against
     10, 10, 11, 13 (1500 steps each), its overlaps 2.7 instead of 1.4 um (r = 2 mm); shaken, at
